@@ -191,7 +191,7 @@ def reproduce(
         grads = jax.vmap(es.gradient, in_axes=(0, 0, None))(noise, fitness, config.sigma)
         params, opt_state = jax.vmap(lambda p, s, g: es.ascend(ctx.optimizer, p, s, g))(params, opt_state, grads)
         if config.normalize_observations:
-            stats = stats.add(episodes.obs_total, episodes.obs_total_sq, episodes.obs_count)
+            stats = stats.merge(episodes.obs_dev_sum, episodes.obs_dev_sq_sum, episodes.obs_count)
         steps = steps + jnp.sum(episodes.steps)
         nonfinite = nonfinite + jnp.sum(episodes.nonfinite)
         return sharding_lib.replicate(ctx.mesh, (params, opt_state, stats, steps, nonfinite)), None
@@ -289,7 +289,7 @@ def warm_up(ctx: Context, algorithm: Any, key: jax.Array) -> LoopState:
     probe = dataclasses.replace(ctx, config=config.replace(behavior="final_state"))
     episodes, rewards, descriptors, extras = evaluate(probe, state, params, eval_key)
     if config.normalize_observations:
-        stats = stats.add(episodes.obs_total, episodes.obs_total_sq, episodes.obs_count)
+        stats = stats.merge(episodes.obs_dev_sum, episodes.obs_dev_sq_sum, episodes.obs_count)
     samples = episodes.samples
     picks = jax.random.choice(
         states_key, samples.shape[0], (config.behavior_states,), replace=samples.shape[0] < config.behavior_states

@@ -36,24 +36,40 @@ class MLP(nn.Module):
 
 @flax.struct.dataclass
 class ObsStats:
-    """Running sums of observations, for normalisation (frozen within a generation)."""
+    """Running mean and spread of the observations, for normalisation (frozen within a generation).
 
-    total: jax.Array  # (obs_size,) sum of observations
-    total_sq: jax.Array  # (obs_size,) sum of squared observations
+    Kept as (count, mean, sum of squared deviations from the mean), merged with Chan et
+    al.'s parallel update, rather than as raw sums of x and x²: in float32,
+    E[x²] − E[x]² cancels catastrophically for an observation whose mean is large
+    against its spread (a height of 0.55 ± 0.01 loses every digit of its variance), and
+    raw sums over hundreds of millions of steps lose the later batches' increments.
+    """
+
     count: jax.Array  # () number of observations
+    mean: jax.Array  # (obs_size,)
+    sq_dev: jax.Array  # (obs_size,) sum of squared deviations from ``mean``
 
     @classmethod
     def create(cls, obs_size: int) -> ObsStats:
         # One pseudo-observation of 0 with unit variance keeps the first std finite.
-        return cls(jnp.zeros(obs_size), jnp.ones(obs_size), jnp.ones(()))
+        return cls(jnp.ones(()), jnp.zeros(obs_size), jnp.ones(obs_size))
 
     def mean_std(self, std_floor: float = 1e-2) -> tuple[jax.Array, jax.Array]:
-        mean = self.total / self.count
-        var = jnp.maximum(self.total_sq / self.count - mean**2, 0.0)
-        return mean, jnp.maximum(jnp.sqrt(var), std_floor)
+        var = jnp.maximum(self.sq_dev / self.count, 0.0)
+        return self.mean, jnp.maximum(jnp.sqrt(var), std_floor)
 
-    def add(self, total: jax.Array, total_sq: jax.Array, count: jax.Array) -> ObsStats:
-        return ObsStats(self.total + total, self.total_sq + total_sq, self.count + count)
+    def merge(self, dev_sum: jax.Array, dev_sq_sum: jax.Array, count: jax.Array) -> ObsStats:
+        """Adds ``count`` observations given as sums of ``x − self.mean`` and of its square.
+
+        Sums of deviations from the current mean stay small, so nothing cancels. With
+        N = n + m and S1, S2 those sums: mean' = mean + S1/N and
+        sq_dev' = sq_dev + S2 − S1²/N (the squared deviations of all N observations from
+        mean').
+        """
+        total = self.count + count
+        shift = dev_sum / total
+        sq_dev = self.sq_dev + dev_sq_sum - dev_sum * shift
+        return ObsStats(total, self.mean + shift, jnp.maximum(sq_dev, 0.0))
 
 
 @flax.struct.dataclass

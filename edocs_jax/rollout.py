@@ -30,8 +30,8 @@ class Episodes:
     descriptors: jax.Array  # (B, d) behaviour descriptors
     extras: jax.Array  # (B, m) the task's extra episode scores
     steps: jax.Array  # (B,) live steps
-    obs_total: jax.Array  # (obs,) sums over all finite live observations, for ObsStats
-    obs_total_sq: jax.Array
+    obs_dev_sum: jax.Array  # (obs,) sum over all finite live observations of obs − stats.mean
+    obs_dev_sq_sum: jax.Array  # (obs,) and of its square: what ObsStats.merge takes
     obs_count: jax.Array
     nonfinite: jax.Array  # (B,) whether the episode met a non-finite value
     samples: jax.Array  # (B, obs) one observation per episode, from a random live step
@@ -63,8 +63,8 @@ def run_episodes(
             sums={m.name: jnp.zeros(()) for m in metric_specs if m.episode == "sum"},
             finals={m.name: state.metrics[m.key] for m in metric_specs if m.episode == "final"},
             steps=jnp.zeros((), jnp.int32),
-            obs_total=jnp.zeros(obs_size),
-            obs_total_sq=jnp.zeros(obs_size),
+            obs_dev_sum=jnp.zeros(obs_size),
+            obs_dev_sq_sum=jnp.zeros(obs_size),
             obs_count=jnp.zeros(()),
             nonfinite=jnp.zeros((), bool),
             sample=state.obs,
@@ -77,6 +77,7 @@ def run_episodes(
             action = policy.act(flat, obs, stats)
             nxt = env.step(state, action)
             live = alive.astype(jnp.float32)
+            deviation = obs - stats.mean
             reward_ok = jnp.isfinite(nxt.reward)
             new = dict(
                 state=nxt,
@@ -94,8 +95,8 @@ def run_episodes(
                     if m.episode == "final"
                 },
                 steps=carry["steps"] + alive.astype(jnp.int32),
-                obs_total=carry["obs_total"] + jnp.where(obs_ok, obs, 0.0),
-                obs_total_sq=carry["obs_total_sq"] + jnp.where(obs_ok, obs**2, 0.0),
+                obs_dev_sum=carry["obs_dev_sum"] + jnp.where(obs_ok, deviation, 0.0),
+                obs_dev_sq_sum=carry["obs_dev_sq_sum"] + jnp.where(obs_ok, deviation**2, 0.0),
                 obs_count=carry["obs_count"] + obs_ok.astype(jnp.float32),
                 nonfinite=carry["nonfinite"] | (alive & ~(reward_ok & jnp.all(jnp.isfinite(obs)))),
                 sample=jnp.where(obs_ok & (t == sample_step), obs, carry["sample"]),
@@ -116,7 +117,7 @@ def run_episodes(
     # A simulator that blew up may leave a finite reward but an infinite behaviour, or
     # observations so large that their squares overflow: such episodes are non-finite
     # too, and the latter are kept out of the observation statistics.
-    obs_sums_ok = jnp.all(jnp.isfinite(carry["obs_total"]), -1) & jnp.all(jnp.isfinite(carry["obs_total_sq"]), -1)
+    obs_sums_ok = jnp.all(jnp.isfinite(carry["obs_dev_sum"]), -1) & jnp.all(jnp.isfinite(carry["obs_dev_sq_sum"]), -1)
     nonfinite = carry["nonfinite"] | ~jnp.all(jnp.isfinite(descriptors), -1) | ~obs_sums_ok
     returns = jnp.where(nonfinite, jnp.nan, carry["total"])
     return Episodes(
@@ -124,8 +125,8 @@ def run_episodes(
         descriptors=descriptors,
         extras=extras,
         steps=carry["steps"],
-        obs_total=jnp.sum(jnp.where(obs_sums_ok[:, None], carry["obs_total"], 0.0), 0),
-        obs_total_sq=jnp.sum(jnp.where(obs_sums_ok[:, None], carry["obs_total_sq"], 0.0), 0),
+        obs_dev_sum=jnp.sum(jnp.where(obs_sums_ok[:, None], carry["obs_dev_sum"], 0.0), 0),
+        obs_dev_sq_sum=jnp.sum(jnp.where(obs_sums_ok[:, None], carry["obs_dev_sq_sum"], 0.0), 0),
         obs_count=jnp.sum(jnp.where(obs_sums_ok, carry["obs_count"], 0.0)),
         nonfinite=nonfinite,
         samples=carry["sample"],

@@ -116,18 +116,22 @@ def test_env_breaking_the_contract_is_refused_with_the_contract(env, match):
 
 def test_edocs_escapes_the_deceptive_maze_where_vanilla_es_stays_trapped():
     """The paper's §4.1 claim on the tiny AntWall: within the same budget of ES
-    generations, EDO-CS gets past the trap in most of 4 seeds, Vanilla ES in few."""
+    generations, EDO-CS gets past the trap in most of 8 seeds, Vanilla ES in few.
+
+    A change in the last bits of any float (the number of seeds vmapped included) sends
+    single runs elsewhere: at T = 200, EDO-CS escaped in 3 to 6 of 8 seeds depending on
+    such bits, at T = 300 in 7 of 8 both times, Vanilla ES in 1 of 8 throughout."""
     from edocs_jax.multi import train_seeds
 
-    budget = dict(num_generations=200, num_pairs=50, log_every=10, quiet=True)
-    seeds = [0, 1, 2, 3]
+    budget = dict(num_generations=300, num_pairs=50, log_every=10, quiet=True)
+    seeds = list(range(8))
     edocs = train_seeds(Config(algo="edocs", **budget), seeds)
     vanilla = train_seeds(Config(algo="vanilla_es", **budget), seeds)
     radius = envs.make("point_maze").goal_radius
     escaped_edocs = edocs.metrics["best_goal_distance"][:, -1] < radius
     escaped_vanilla = vanilla.metrics["best_goal_distance"][:, -1] < radius
-    assert escaped_edocs.sum() >= 3, edocs.metrics["best_goal_distance"][:, -1]
-    assert escaped_vanilla.sum() <= 1, vanilla.metrics["best_goal_distance"][:, -1]
+    assert escaped_edocs.sum() >= 6, edocs.metrics["best_goal_distance"][:, -1]
+    assert escaped_vanilla.sum() <= 2, vanilla.metrics["best_goal_distance"][:, -1]
     # Sample-fair: the two spent the same environment steps, up to evaluation episodes.
     ratio = vanilla.metrics["env_steps"][:, -1] / edocs.metrics["env_steps"][:, -1]
     assert np.all((ratio > 0.95) & (ratio < 1.05))
