@@ -63,7 +63,10 @@ from edocs_jax.policy import ObsStats, make_policy  # noqa: E402
 from edocs_jax.rollout import run_episodes  # noqa: E402
 from edocs_jax.train import build, make_chunk  # noqa: E402
 
-SECTIONS = ("ceiling", "edocs", "peer", "seeds", "selection", "halfcheetah", "scale", "memory")
+SECTIONS = ("ceiling", "edocs", "peer", "seeds", "selection", "flags", "halfcheetah", "scale", "memory")
+# XLA flags tried by the ``flags`` section: CUDA-graph (command buffer) capture of while
+# loops and conditionals, so that a small batch's step is not a chain of host round trips.
+COMMAND_BUFFER_FLAGS = "--xla_gpu_enable_command_buffer=+WHILE,+CONDITIONAL"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -615,6 +618,9 @@ def parse(argv: list[str]) -> dict[str, Any]:
         a = argv[i]
         if a == "--cpu-smoke":
             args["cpu_smoke"] = True
+        elif a == "--probe-rollouts":  # internal: the flags section's subprocess
+            args["probe"] = [int(b) for b in argv[i + 1].split(",")]
+            i += 1
         elif a in ("--out", "--budget-s", "--sections"):
             value = argv[i + 1]
             i += 1
@@ -644,9 +650,42 @@ def versions() -> dict[str, str]:
     return out
 
 
+def probe_rollouts(batches: list[int], sizes: Sizes) -> None:
+    """The bare AntWall rollout at each batch, one JSON line each (run under other XLA flags)."""
+    env = make_env("antwall")
+    for B in batches:
+        r = measure_rollout(env, sizes.hidden, B, sizes.antwall_length, max(1, sizes.rollout_reps - 1))
+        r.pop("returns")
+        print("PROBE " + json.dumps({k: r[k] for k in ("batch", "steps_per_s", "seconds", "compile_s")}), flush=True)
+
+
+def run_probe(batches: list[int], flags: str, cpu_smoke: bool, timeout: float) -> list[dict[str, Any]]:
+    """:func:`probe_rollouts` in a fresh process with ``flags`` added to XLA_FLAGS."""
+    import subprocess
+
+    env = {**os.environ, "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {flags}".strip()}
+    cmd = [sys.executable, os.path.abspath(__file__), "--probe-rollouts", ",".join(map(str, batches))]
+    if cpu_smoke:
+        cmd.append("--cpu-smoke")
+    try:
+        done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired as e:
+        out = e.stdout if isinstance(e.stdout, str) else (e.stdout or b"").decode()
+        return [json.loads(line[6:]) for line in out.splitlines() if line.startswith("PROBE ")] + [
+            {"error": f"timed out after {timeout:.0f}s"}
+        ]
+    rows = [json.loads(line[6:]) for line in done.stdout.splitlines() if line.startswith("PROBE ")]
+    if done.returncode != 0:
+        rows.append({"error": done.stderr[-800:]})
+    return rows
+
+
 def main(argv: list[str]) -> None:
     args = parse(argv)
     sizes = smoke_sizes() if args["cpu_smoke"] else Sizes()
+    if args.get("probe"):
+        probe_rollouts(args["probe"], sizes)
+        return
     start = time.perf_counter()
     budget = lambda: args["budget_s"] - (time.perf_counter() - start)  # noqa: E731
     device = jax.devices()[0]
@@ -781,6 +820,18 @@ def main(argv: list[str]) -> None:
 
     run("selection", 30, section_selection)
 
+    # XLA flags: the bare rollout at the evaluation's, the peer's and EDO-CS's batch with
+    # while loops captured as CUDA graphs, against the same batches under the default flags
+    flags_out: dict[str, Any] = {"flags": COMMAND_BUFFER_FLAGS}
+
+    def section_flags():
+        batches = [K, 2 * sizes.num_pairs, B1]
+        flags_out["rows"] = run_probe(batches, COMMAND_BUFFER_FLAGS, args["cpu_smoke"], max(budget() - 5, 10))
+        log("flags", flags_out)
+        report.put("flags", flags_out)
+
+    run("flags", 60, section_flags)
+
     # (2b) + HalfCheetah: ceiling at Brax's and at the Ant's MJX settings, then EDO-CS iterations
     hc: dict[str, Any] = {"rows": []}
 
@@ -821,6 +872,16 @@ def main(argv: list[str]) -> None:
     def section_scale():
         aw = make_env("antwall")
         known = {r["batch"]: r for r in ceiling.values() if r.get("env") == "antwall" and r.get("which") == "bare"}
+        # Small batches first: the K offspring's evaluation (B = K) and the peer's 2n rollouts
+        # (B = 200) show whether a step costs latency rather than throughput there.
+        for B in (K, 2 * sizes.num_pairs):
+            if B not in known and budget() > 40:
+                r = measure_rollout(aw, sizes.hidden, B, sizes.antwall_length, max(1, sizes.rollout_reps - 1))
+                row = {"num_pairs": None, "seeds": 1, "batch": B}
+                row.update({k: r[k] for k in ("steps_per_s", "seconds", "compile_s", "memory")})
+                scale["rows"].append(row)
+                log("scale", row)
+                report.put("scale", scale)
         for S in sizes.scale_seeds:
             for n in sizes.scale_pairs:
                 B = S * K * 2 * n
