@@ -12,6 +12,7 @@ skips the warm-up and continues with the same compiled chunk.
 
 from __future__ import annotations
 
+import concurrent.futures
 import dataclasses
 import json
 import os
@@ -166,6 +167,7 @@ def train(
         raise ValueError(f"resume = {resume!r} is invalid: must be True, False or 'auto'")
     if resume and config.checkpoint_dir is None:
         raise ValueError("resume needs Config.checkpoint_dir: the folder whose latest checkpoint the run resumes")
+    started = time.perf_counter()
     ctx, algorithm = build(config, env)
     config = ctx.config
     timings: dict[str, float] = {}
@@ -182,12 +184,19 @@ def train(
         restored = _restore(ctx, algorithm, chunk_fn, key, store, signature, resume, timings)
         if restored is None:
             start = time.perf_counter()
-            state = jax.jit(lambda key: warm_up(ctx, algorithm, key))(key)
+            # The loop's program compiles in a second thread while the warm-up compiles and
+            # runs: XLA compiles outside the GIL, and the two are independent programs (the
+            # loop needs only the warm-up's output shapes). Seconds to the first iteration
+            # fall from warm-up + loop compile towards the larger of the two.
+            warm = jax.jit(lambda key: warm_up(ctx, algorithm, key)).lower(key)
+            compiling = _compile_in_background(ctx, chunk_fn, warm.out_info)
+            state = warm.compile()(key)
             jax.block_until_ready(state)
             timings["warm_up_s"] = time.perf_counter() - start
             history = MetricsHistory(ctx.num_iterations)
         else:
             state, history = restored.state, MetricsHistory(ctx.num_iterations, restored.metrics)
+            compiling = _compile_in_background(ctx, chunk_fn, jax.eval_shape(lambda s: s, state))
         state = sharding_lib.place(ctx.mesh, state)
         done = int(state.iteration)
         if config.metrics_path is not None:
@@ -195,7 +204,8 @@ def train(
         if tensorboard is not None:
             sinks.append(tensorboard)
         last_saved = done
-        chunk = jax.jit(chunk_fn, donate_argnums=_donate())
+        chunk = compiling.result()
+        timings["to_compiled_loop_s"] = time.perf_counter() - started
         bar = None if config.quiet else ProgressBar(ctx.num_iterations, done)
         start = time.perf_counter()
         while done < ctx.num_iterations:
@@ -236,6 +246,20 @@ def train(
         timings=timings,
         resumed_from=None if restored is None else restored.step,
     )
+
+
+def _compile_in_background(ctx: Context, chunk_fn: Callable, abstract_state: Any) -> concurrent.futures.Future:
+    """A future of ``chunk_fn`` compiled (state donated) for states shaped like ``abstract_state``."""
+    if ctx.mesh is not None:  # the state is placed replicated on the mesh before the loop
+        sharding = sharding_lib.replicated_sharding(ctx.mesh)
+        abstract_state = jax.tree.map(
+            lambda s: jax.ShapeDtypeStruct(s.shape, s.dtype, sharding=sharding, weak_type=s.weak_type), abstract_state
+        )
+    compile_ = lambda: jax.jit(chunk_fn, donate_argnums=_donate()).lower(abstract_state).compile()  # noqa: E731
+    pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="edocs-compile")
+    future = pool.submit(compile_)
+    pool.shutdown(wait=False)
+    return future
 
 
 def _restore(
