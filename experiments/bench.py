@@ -1,6 +1,6 @@
 """GPU benchmark of edocs-jax: every figure of BENCHMARKS.md's tables from one run on one card.
 
-    python experiments/bench.py --out DIR [--cpu-smoke] [--budget-s 540] [--sections a,b,...]
+    python experiments/bench.py --out DIR [--cpu-smoke] [--budget-s 540] [--sections a,b,...] [--size name=value]
 
 Sections, in the order they run (each is skipped when the time budget would be
 exceeded; results are written after every section, so a run cut short still reports):
@@ -37,6 +37,7 @@ checking the script itself; its numbers mean nothing).
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import datetime
 import functools
@@ -618,6 +619,13 @@ def parse(argv: list[str]) -> dict[str, Any]:
         a = argv[i]
         if a == "--cpu-smoke":
             args["cpu_smoke"] = True
+        elif a == "--size":  # e.g. --size iteration_reps=1: one field of Sizes, for a short call
+            name, _, value = argv[i + 1].partition("=")
+            known = [f.name for f in dataclasses.fields(Sizes)]
+            if name not in known:
+                raise SystemExit(f"unknown size {name!r}; known: {', '.join(known)}")
+            args.setdefault("sizes", {})[name] = ast.literal_eval(value)
+            i += 1
         elif a == "--probe-rollouts":  # internal: the flags section's subprocess
             args["probe"] = [int(b) for b in argv[i + 1].split(",")]
             i += 1
@@ -682,7 +690,7 @@ def run_probe(batches: list[int], flags: str, cpu_smoke: bool, timeout: float) -
 
 def main(argv: list[str]) -> None:
     args = parse(argv)
-    sizes = smoke_sizes() if args["cpu_smoke"] else Sizes()
+    sizes = dataclasses.replace(smoke_sizes() if args["cpu_smoke"] else Sizes(), **args.get("sizes", {}))
     if args.get("probe"):
         probe_rollouts(args["probe"], sizes)
         return
