@@ -365,25 +365,6 @@ def measure_training(config: Config, seeds: int, reps: int) -> dict[str, Any]:
 # -- (3) Brax's ES ----------------------------------------------------------------------------
 
 
-def _keep_metrics_wrapper() -> type:
-    from brax.envs.base import Wrapper
-
-    class _KeepMetrics(Wrapper):
-        """Keeps the metrics that Brax's training wrappers add (``EpisodeWrapper``'s "reward"):
-        AntWall's ``step`` returns a fresh metrics dict, which breaks their ``lax.scan``."""
-
-        def step(self, state: Any, action: jax.Array) -> Any:
-            nxt = self.env.step(state, action)
-            return nxt.replace(metrics={**state.metrics, **nxt.metrics})
-
-    return _KeepMetrics
-
-
-def KeepMetrics(env: Any) -> Any:  # noqa: N802 - a wrapper class made on first use
-    """``env`` wrapped so that ``step`` keeps every metric of its input state."""
-    return _keep_metrics_wrapper()(env)
-
-
 def measure_brax_es(
     env_name: str, population: int, length: int, generations: int, hidden: tuple[int, ...], config: Config
 ) -> dict[str, Any]:
@@ -393,7 +374,7 @@ def measure_brax_es(
     from brax.training.agents.es import networks as es_networks
     from brax.training.agents.es import train as es_train
 
-    env = KeepMetrics(envs.make(env_name))
+    env = envs.make(env_name)
     sps: list[float] = []
     walltimes: list[float] = []
 
