@@ -33,7 +33,7 @@ from edocs_jax.archive import Archive
 from edocs_jax.config import Config
 from edocs_jax.loop import LoopState, warm_up
 from edocs_jax.selection import get, num_iterations
-from edocs_jax.train import TrainResult, build, make_chunk
+from edocs_jax.train import TrainResult, build, compile_in_background, make_chunk
 
 
 @dataclasses.dataclass
@@ -86,12 +86,14 @@ def train_seeds(config: Config, seeds: Sequence[int], env: Any = None) -> SeedsR
     keys = jax.random.wrap_key_data(jnp.stack([jax.random.key_data(jax.random.key(s)) for s in seeds]))
     timings: dict[str, float] = {}
     start = time.perf_counter()
-    state = jax.jit(jax.vmap(lambda key: warm_up(ctx, algorithm, key)))(keys)
-    state = sharding_lib.place(ctx.mesh, state)
+    # As in train(): the loop compiles in a second thread while the warm-up compiles and runs.
+    warm = jax.jit(jax.vmap(lambda key: warm_up(ctx, algorithm, key))).lower(keys)
+    compiling = compile_in_background(ctx, jax.vmap(make_chunk(ctx, algorithm)), warm.out_info)
+    state = sharding_lib.place(ctx.mesh, warm.compile()(keys))
     jax.block_until_ready(state)
     timings["warm_up_s"] = time.perf_counter() - start
-
-    chunk = jax.jit(jax.vmap(make_chunk(ctx, algorithm)))
+    chunk = compiling.result()
+    timings["to_compiled_loop_s"] = time.perf_counter() - start
     rows: list[dict[str, np.ndarray]] = []
     start = time.perf_counter()
     while (before := int(state.iteration[0])) < ctx.num_iterations:

@@ -189,14 +189,14 @@ def train(
             # loop needs only the warm-up's output shapes). Seconds to the first iteration
             # fall from warm-up + loop compile towards the larger of the two.
             warm = jax.jit(lambda key: warm_up(ctx, algorithm, key)).lower(key)
-            compiling = _compile_in_background(ctx, chunk_fn, warm.out_info)
+            compiling = compile_in_background(ctx, chunk_fn, warm.out_info)
             state = warm.compile()(key)
             jax.block_until_ready(state)
             timings["warm_up_s"] = time.perf_counter() - start
             history = MetricsHistory(ctx.num_iterations)
         else:
             state, history = restored.state, MetricsHistory(ctx.num_iterations, restored.metrics)
-            compiling = _compile_in_background(ctx, chunk_fn, jax.eval_shape(lambda s: s, state))
+            compiling = compile_in_background(ctx, chunk_fn, jax.eval_shape(lambda s: s, state))
         state = sharding_lib.place(ctx.mesh, state)
         done = int(state.iteration)
         if config.metrics_path is not None:
@@ -248,8 +248,11 @@ def train(
     )
 
 
-def _compile_in_background(ctx: Context, chunk_fn: Callable, abstract_state: Any) -> concurrent.futures.Future:
-    """A future of ``chunk_fn`` compiled (state donated) for states shaped like ``abstract_state``."""
+def compile_in_background(ctx: Context, chunk_fn: Callable, abstract_state: Any) -> concurrent.futures.Future:
+    """A future of ``chunk_fn`` compiled (state donated) for states shaped like ``abstract_state``.
+
+    For states placed with :func:`edocs_jax.sharding.place` on ``ctx.mesh`` (replicated).
+    """
     if ctx.mesh is not None:  # the state is placed replicated on the mesh before the loop
         sharding = sharding_lib.replicated_sharding(ctx.mesh)
         abstract_state = jax.tree.map(
