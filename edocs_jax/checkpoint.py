@@ -342,8 +342,9 @@ class Checkpointer:
             k: np.asarray(items["history"][k]) if k in history_target else np.zeros((rows, *s.shape), s.dtype)
             for k, s in metric_rows.items()
         }
-        if int(state.iteration) != step or any(len(v) != step for v in metrics.values()):
-            raise self._unreadable(step, ValueError(f"it holds iteration {int(state.iteration)}, not {step}"))
+        held = np.asarray(jax.device_get(state.iteration))  # (), or (S,) for train_seeds' stacked state
+        if np.any(held != step) or any(len(v) != step for v in metrics.values()):
+            raise self._unreadable(step, ValueError(f"it holds iteration {held.tolist()}, not {step}"))
         return Restored(state=state, metrics=metrics, step=step, meta=meta)
 
     def _unreadable(self, step: int, error: BaseException) -> CheckpointError:

@@ -15,6 +15,10 @@ one. The chunk length is therefore the largest divisor of the number of iteratio
 above ``config.log_every``, so that no chunk reaches past the budget. Rollouts of all
 seeds share one vmap: on an accelerator this widens the batch from K·2n episodes to
 seeds·K·2n, which is what fills it.
+
+Checkpoints (``Config.checkpoint_dir``) hold the stacked state of all seeds and their
+metrics, with the seeds in the run's signature, so ``train_seeds(..., resume=True)``
+continues a run of the same config and seeds (bit for bit on CPU) and refuses any other.
 """
 
 from __future__ import annotations
@@ -22,18 +26,28 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Literal
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from edocs_jax import checkpoint as checkpoint_lib
 from edocs_jax import sharding as sharding_lib
 from edocs_jax.archive import Archive
 from edocs_jax.config import Config
 from edocs_jax.loop import LoopState, warm_up
 from edocs_jax.selection import get, num_iterations
-from edocs_jax.train import TrainResult, build, compile_in_background, make_chunk
+from edocs_jax.train import (
+    MetricsHistory,
+    TrainResult,
+    build,
+    check_resume,
+    checkpoint_due,
+    compile_in_background,
+    make_chunk,
+    restore_run,
+)
 
 
 @dataclasses.dataclass
@@ -43,8 +57,8 @@ class SeedsResult:
     ``metrics``: a dict of arrays (S, iterations, ...); ``archive``: the final archives
     (NumPy, stacked); ``state``: the final loop states (device arrays, stacked);
     ``config``: the resolved config (its ``seed`` is the first seed's, its ``log_every``
-    the chunk length used); ``timings``:
-    warm-up and loop seconds for the whole batch.
+    the chunk length used); ``timings``: warm-up, compile, loop and checkpoint seconds for
+    the whole batch.
     """
 
     seeds: tuple[int, ...]
@@ -53,6 +67,7 @@ class SeedsResult:
     state: LoopState
     config: Config
     timings: dict[str, float]
+    resumed_from: int | None = None  # the checkpoint's iteration, when resumed
 
     def __len__(self) -> int:
         return len(self.seeds)
@@ -66,6 +81,7 @@ class SeedsResult:
             state=jax.tree.map(pick, self.state),
             config=self.config.replace(seed=self.seeds[i]),
             timings=dict(self.timings),
+            resumed_from=self.resumed_from,
         )
 
 
@@ -74,43 +90,85 @@ def chunk_length(iterations: int, log_every: int) -> int:
     return max(d for d in range(1, max(min(log_every, iterations), 1) + 1) if iterations % d == 0)
 
 
-def train_seeds(config: Config, seeds: Sequence[int], env: Any = None) -> SeedsResult:
-    """Runs ``config`` once per seed of ``seeds`` (``config.seed`` is ignored), vmapped."""
+def seeds_signature(ctx: Any, seeds: Sequence[int]) -> dict[str, Any]:
+    """:func:`~edocs_jax.checkpoint.run_signature` of a :func:`train_seeds` run: the seeds too."""
+    signature = checkpoint_lib.run_signature(ctx)
+    signature["run"]["seeds"] = list(seeds)
+    return signature
+
+
+def train_seeds(
+    config: Config, seeds: Sequence[int], env: Any = None, resume: bool | Literal["auto"] = False
+) -> SeedsResult:
+    """Runs ``config`` once per seed of ``seeds`` (``config.seed`` is ignored), vmapped.
+
+    With ``config.checkpoint_dir`` set, the stacked loop state of all seeds and their
+    metrics are saved every ``checkpoint_every`` iterations and at the end, as
+    :func:`edocs_jax.train` does for one seed; ``resume`` (True, "auto" or False, as
+    there) continues from the latest checkpoint, which must be of the same config and
+    the same seeds.
+    """
     seeds = tuple(int(s) for s in seeds)
     if not seeds:
         raise ValueError("train_seeds needs at least one seed")
+    check_resume(config, resume)
     iterations = num_iterations(get(config.algo), config)
     config = config.replace(seed=seeds[0], log_every=chunk_length(iterations, config.log_every))
     ctx, algorithm = build(config, env)
     # Exactly the keys train() makes from each seed.
     keys = jax.random.wrap_key_data(jnp.stack([jax.random.key_data(jax.random.key(s)) for s in seeds]))
+    warm_fn = jax.jit(jax.vmap(lambda key: warm_up(ctx, algorithm, key)))
+    chunk_fn = jax.vmap(make_chunk(ctx, algorithm))
     timings: dict[str, float] = {}
-    start = time.perf_counter()
-    # As in train(): the loop compiles in a second thread while the warm-up compiles and runs.
-    warm = jax.jit(jax.vmap(lambda key: warm_up(ctx, algorithm, key))).lower(keys)
-    compiling = compile_in_background(ctx, jax.vmap(make_chunk(ctx, algorithm)), warm.out_info)
-    state = sharding_lib.place(ctx.mesh, warm.compile()(keys))
-    jax.block_until_ready(state)
-    timings["warm_up_s"] = time.perf_counter() - start
-    chunk = compiling.result()
-    timings["to_compiled_loop_s"] = time.perf_counter() - start
-    rows: list[dict[str, np.ndarray]] = []
-    start = time.perf_counter()
-    while (before := int(state.iteration[0])) < ctx.num_iterations:
-        state, metrics = chunk(state)
-        metrics = jax.device_get(metrics)
-        kept = int(state.iteration[0]) - before  # rows past the budget were skipped
-        rows.append({k: v[:, :kept] for k, v in metrics.items()})
-        timings.setdefault("first_chunk_s", time.perf_counter() - start)
-    timings["loop_s"] = time.perf_counter() - start
-    merged = {k: np.concatenate([r[k] for r in rows], axis=1) for k in rows[0]} if rows else {}
+    store = None if config.checkpoint_dir is None else checkpoint_lib.Checkpointer(
+        config.checkpoint_dir, config.checkpoint_keep
+    )
+    try:
+        signature = None if store is None else seeds_signature(ctx, seeds)
+        start = time.perf_counter()
+        restored = restore_run(
+            store, signature, resume, keys, lambda: jax.eval_shape(warm_fn, keys), chunk_fn, timings, seeds_axis=True
+        )
+        if restored is None:
+            # As in train(): the loop compiles in a second thread while the warm-up compiles and runs.
+            warm = warm_fn.lower(keys)
+            compiling = compile_in_background(ctx, chunk_fn, warm.out_info)
+            state = jax.block_until_ready(warm.compile()(keys))
+            timings["warm_up_s"] = time.perf_counter() - start
+            history = MetricsHistory(ctx.num_iterations)
+        else:
+            state, history = restored.state, MetricsHistory(ctx.num_iterations, restored.metrics)
+            compiling = compile_in_background(ctx, chunk_fn, jax.eval_shape(lambda s: s, state))
+        state = sharding_lib.place(ctx.mesh, state)
+        chunk = compiling.result()
+        timings["to_compiled_loop_s"] = time.perf_counter() - start
+        done = last_saved = int(state.iteration[0])
+        start = time.perf_counter()
+        while done < ctx.num_iterations:
+            state, metrics = chunk(state)
+            metrics = jax.device_get(metrics)
+            kept = int(state.iteration[0]) - done  # rows past the budget were skipped
+            done += kept
+            # history rows are iterations, each (S, ...): the layout the checkpoint stores
+            history.extend({k: np.swapaxes(v[:, :kept], 0, 1) for k, v in metrics.items()})
+            timings.setdefault("first_chunk_s", time.perf_counter() - start)
+            if store is not None and checkpoint_due(config, last_saved, done, ctx.num_iterations):
+                saving = time.perf_counter()
+                store.save(done, state, history.rows(), signature)
+                last_saved = done
+                timings["checkpoint_s"] = timings.get("checkpoint_s", 0.0) + time.perf_counter() - saving
+        timings["loop_s"] = time.perf_counter() - start
+    finally:
+        if store is not None:
+            store.close()
     return SeedsResult(
         seeds=seeds,
-        metrics=merged,
+        metrics={k: np.swapaxes(v, 0, 1).copy() for k, v in history.rows().items()},
         archive=jax.device_get(state.archive),
         state=state,
         config=ctx.config,
         timings=timings,
+        resumed_from=None if restored is None else restored.step,
     )
 
 

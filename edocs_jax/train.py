@@ -163,10 +163,7 @@ def train(
     ``config.tensorboard_dir`` is set, the progress bar unless ``config.quiet``, and
     ``progress``.
     """
-    if resume not in (True, False, "auto"):
-        raise ValueError(f"resume = {resume!r} is invalid: must be True, False or 'auto'")
-    if resume and config.checkpoint_dir is None:
-        raise ValueError("resume needs Config.checkpoint_dir: the folder whose latest checkpoint the run resumes")
+    check_resume(config, resume)
     started = time.perf_counter()
     ctx, algorithm = build(config, env)
     config = ctx.config
@@ -181,7 +178,10 @@ def train(
     try:
         tensorboard = None if config.tensorboard_dir is None else TensorBoardSink(config.tensorboard_dir)  # fail early
         signature = checkpoint_lib.run_signature(ctx) if store is not None else None
-        restored = _restore(ctx, algorithm, chunk_fn, key, store, signature, resume, timings)
+        restored = restore_run(
+            store, signature, resume, key, lambda: jax.eval_shape(lambda k: warm_up(ctx, algorithm, k), key),
+            chunk_fn, timings,
+        )
         if restored is None:
             start = time.perf_counter()
             # The loop's program compiles in a second thread while the warm-up compiles and
@@ -217,9 +217,7 @@ def train(
             history.extend(rows)
             latest = {k: v[kept - 1] for k, v in metrics.items()}
             timings.setdefault("first_chunk_s", time.perf_counter() - start)
-            if store is not None and (
-                done // config.checkpoint_every > last_saved // config.checkpoint_every or done == ctx.num_iterations
-            ):
+            if store is not None and checkpoint_due(config, last_saved, done, ctx.num_iterations):
                 saving = time.perf_counter()
                 store.save(done, state, history.rows(), signature)
                 last_saved = done
@@ -265,17 +263,31 @@ def compile_in_background(ctx: Context, chunk_fn: Callable, abstract_state: Any)
     return future
 
 
-def _restore(
-    ctx: Context,
-    algorithm: selection.Algorithm,
-    chunk_fn: Callable,
-    key: jax.Array,
+def check_resume(config: Config, resume: bool | str) -> None:
+    """``resume`` is one of True, False, "auto", and a resume has a checkpoint folder."""
+    if resume not in (True, False, "auto"):
+        raise ValueError(f"resume = {resume!r} is invalid: must be True, False or 'auto'")
+    if resume and config.checkpoint_dir is None:
+        raise ValueError("resume needs Config.checkpoint_dir: the folder whose latest checkpoint the run resumes")
+
+
+def restore_run(
     store: checkpoint_lib.Checkpointer | None,
     signature: dict | None,
     resume: bool | str,
+    keys: jax.Array,
+    abstract_state: Callable[[], Any],
+    chunk_fn: Callable,
     timings: dict[str, float],
+    seeds_axis: bool = False,
 ) -> checkpoint_lib.Restored | None:
-    """The checkpoint to continue from, or None for a fresh run (see :func:`train`'s ``resume``)."""
+    """The checkpoint to continue from, or None for a fresh run (see :func:`train`'s ``resume``).
+
+    ``abstract_state()``: the shapes of the loop state (called only to restore);
+    ``chunk_fn``: the compiled loop's function, whose metrics give the rows' shapes. With
+    ``seeds_axis`` (``train_seeds``) the state and the chunk's metrics carry a leading
+    seeds axis, and a metrics row is (S, ...) per iteration.
+    """
     if store is None:
         return None
     existing = store.steps()
@@ -289,12 +301,21 @@ def _restore(
     if resume == "auto" and not existing:
         return None
     start = time.perf_counter()
-    step, meta = store.check(signature, str(jax.random.key_impl(key)))  # before tracing anything
-    abstract = jax.eval_shape(lambda key: warm_up(ctx, algorithm, key), key)
-    rows = {k: jax.ShapeDtypeStruct(s.shape[1:], s.dtype) for k, s in jax.eval_shape(chunk_fn, abstract)[1].items()}
+    step, meta = store.check(signature, str(jax.random.key_impl(keys)))  # before tracing anything
+    abstract = abstract_state()
+    metrics = jax.eval_shape(chunk_fn, abstract)[1]
+    row = (lambda shape: shape[:1] + shape[2:]) if seeds_axis else (lambda shape: shape[1:])
+    rows = {k: jax.ShapeDtypeStruct(row(s.shape), s.dtype) for k, s in metrics.items()}
     restored = store.restore(abstract, rows, step, meta)
     timings["restore_s"] = time.perf_counter() - start
     return restored
+
+
+def checkpoint_due(config: Config, last_saved: int, done: int, total: int) -> bool:
+    """Whether a chunk ending at iteration ``done`` saves: a multiple of checkpoint_every was
+    passed since ``last_saved``, or the run is at its end."""
+    every = config.checkpoint_every
+    return done // every > last_saved // every or done == total
 
 
 class MetricsHistory:

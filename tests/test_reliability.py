@@ -526,3 +526,50 @@ def test_the_command_line_resumes_and_streams_metrics(monkeypatch, tmp_path, fla
     assert seen["resume"] == resume
     assert seen["config"].metrics_path == str(out / "metrics.jsonl")
     assert seen["config"].checkpoint_dir == (str(out / "checkpoints") if resume else None)
+
+
+# -- train_seeds: checkpoints of the stacked run ------------------------------------------------
+
+SEEDS = (0, 3)
+
+
+@pytest.fixture(scope="module")
+def seeds_reference():
+    from edocs_jax.multi import train_seeds
+
+    return train_seeds(Config(**TINY), SEEDS, env=ENV)
+
+
+def test_train_seeds_resumes_bit_for_bit_from_its_checkpoint(seeds_reference, tmp_path):
+    from edocs_jax.multi import train_seeds
+
+    config = Config(**TINY, checkpoint_dir=str(tmp_path / "ck"), checkpoint_every=4, checkpoint_keep=5)
+    full = train_seeds(config, SEEDS, env=ENV)
+    assert full.resumed_from is None and checkpoint.steps(config.checkpoint_dir) == [4, 8]
+    assert_same_run(seeds_reference, full)  # saving changes nothing
+    assert full.metrics["best_reward"].shape == (len(SEEDS), ITERATIONS)
+    # As if the run had been killed after its checkpoint of iteration 4.
+    shutil.rmtree(tmp_path / "ck" / "8")
+    resumed = train_seeds(config, SEEDS, env=ENV, resume=True)
+    assert resumed.resumed_from == 4 and "warm_up_s" not in resumed.timings
+    assert_same_run(seeds_reference, resumed)
+    assert checkpoint.steps(config.checkpoint_dir) == [4, 8]
+    assert resumed.run(1).resumed_from == 4
+    np.testing.assert_array_equal(resumed.run(1).metrics["best_reward"], seeds_reference.metrics["best_reward"][1])
+
+
+def test_train_seeds_refuses_other_seeds_a_full_folder_and_a_single_run_checkpoint(tmp_path):
+    from edocs_jax.multi import train_seeds
+
+    config = Config(**TINY, checkpoint_dir=str(tmp_path / "ck"), checkpoint_every=4)
+    train_seeds(config, SEEDS, env=ENV)
+    with pytest.raises(CheckpointError, match=r"seeds: \[0, 3\] in the checkpoint, \[0, 1\] now"):
+        train_seeds(config, (0, 1), env=ENV, resume=True)
+    with pytest.raises(CheckpointError, match="already holds checkpoints"):
+        train_seeds(config, SEEDS, env=ENV)
+    with pytest.raises(ValueError, match="resume needs Config.checkpoint_dir"):
+        train_seeds(Config(**TINY), SEEDS, env=ENV, resume=True)
+    single = Config(**TINY, checkpoint_dir=str(tmp_path / "single"), checkpoint_every=4)
+    run(single)
+    with pytest.raises(CheckpointError, match="seeds"):
+        train_seeds(single, SEEDS, env=ENV, resume=True)
