@@ -33,20 +33,18 @@ import jax.numpy as jnp
 import numpy as np
 
 from edocs_jax import checkpoint as checkpoint_lib
-from edocs_jax import sharding as sharding_lib
 from edocs_jax.archive import Archive
 from edocs_jax.config import Config
 from edocs_jax.loop import LoopState, warm_up
 from edocs_jax.selection import get, num_iterations
 from edocs_jax.train import (
-    MetricsHistory,
     TrainResult,
     build,
     check_resume,
-    checkpoint_due,
-    compile_in_background,
     make_chunk,
     restore_run,
+    save_if_due,
+    start_run,
 )
 
 
@@ -129,17 +127,7 @@ def train_seeds(
         restored = restore_run(
             store, signature, resume, keys, lambda: jax.eval_shape(warm_fn, keys), chunk_fn, timings, seeds_axis=True
         )
-        if restored is None:
-            # As in train(): the loop compiles in a second thread while the warm-up compiles and runs.
-            warm = warm_fn.lower(keys)
-            compiling = compile_in_background(ctx, chunk_fn, warm.out_info)
-            state = jax.block_until_ready(warm.compile()(keys))
-            timings["warm_up_s"] = time.perf_counter() - start
-            history = MetricsHistory(ctx.num_iterations)
-        else:
-            state, history = restored.state, MetricsHistory(ctx.num_iterations, restored.metrics)
-            compiling = compile_in_background(ctx, chunk_fn, jax.eval_shape(lambda s: s, state))
-        state = sharding_lib.place(ctx.mesh, state)
+        state, history, compiling = start_run(ctx, warm_fn, chunk_fn, keys, restored, timings)
         chunk = compiling.result()
         timings["to_compiled_loop_s"] = time.perf_counter() - start
         done = last_saved = int(state.iteration[0])
@@ -152,11 +140,9 @@ def train_seeds(
             # history rows are iterations, each (S, ...): the layout the checkpoint stores
             history.extend({k: np.swapaxes(v[:, :kept], 0, 1) for k, v in metrics.items()})
             timings.setdefault("first_chunk_s", time.perf_counter() - start)
-            if store is not None and checkpoint_due(config, last_saved, done, ctx.num_iterations):
-                saving = time.perf_counter()
-                store.save(done, state, history.rows(), signature)
-                last_saved = done
-                timings["checkpoint_s"] = timings.get("checkpoint_s", 0.0) + time.perf_counter() - saving
+            last_saved = save_if_due(
+                store, config, signature, last_saved, done, ctx.num_iterations, state, history, timings
+            )
         timings["loop_s"] = time.perf_counter() - start
     finally:
         if store is not None:

@@ -178,26 +178,10 @@ def train(
     try:
         tensorboard = None if config.tensorboard_dir is None else TensorBoardSink(config.tensorboard_dir)  # fail early
         signature = checkpoint_lib.run_signature(ctx) if store is not None else None
-        restored = restore_run(
-            store, signature, resume, key, lambda: jax.eval_shape(lambda k: warm_up(ctx, algorithm, k), key),
-            chunk_fn, timings,
-        )
-        if restored is None:
-            start = time.perf_counter()
-            # The loop's program compiles in a second thread while the warm-up compiles and
-            # runs: XLA compiles outside the GIL, and the two are independent programs (the
-            # loop needs only the warm-up's output shapes). Seconds to the first iteration
-            # fall from warm-up + loop compile towards the larger of the two.
-            warm = jax.jit(lambda key: warm_up(ctx, algorithm, key)).lower(key)
-            compiling = compile_in_background(ctx, chunk_fn, warm.out_info)
-            state = warm.compile()(key)
-            jax.block_until_ready(state)
-            timings["warm_up_s"] = time.perf_counter() - start
-            history = MetricsHistory(ctx.num_iterations)
-        else:
-            state, history = restored.state, MetricsHistory(ctx.num_iterations, restored.metrics)
-            compiling = compile_in_background(ctx, chunk_fn, jax.eval_shape(lambda s: s, state))
-        state = sharding_lib.place(ctx.mesh, state)
+        warm_fn = jax.jit(lambda key: warm_up(ctx, algorithm, key))
+        abstract_state = lambda: jax.eval_shape(warm_fn, key)  # noqa: E731
+        restored = restore_run(store, signature, resume, key, abstract_state, chunk_fn, timings)
+        state, history, compiling = start_run(ctx, warm_fn, chunk_fn, key, restored, timings)
         done = int(state.iteration)
         if config.metrics_path is not None:
             sinks.append(JsonlSink(config.metrics_path, history.rows()))
@@ -217,11 +201,9 @@ def train(
             history.extend(rows)
             latest = {k: v[kept - 1] for k, v in metrics.items()}
             timings.setdefault("first_chunk_s", time.perf_counter() - start)
-            if store is not None and checkpoint_due(config, last_saved, done, ctx.num_iterations):
-                saving = time.perf_counter()
-                store.save(done, state, history.rows(), signature)
-                last_saved = done
-                timings["checkpoint_s"] = timings.get("checkpoint_s", 0.0) + time.perf_counter() - saving
+            last_saved = save_if_due(
+                store, config, signature, last_saved, done, ctx.num_iterations, state, history, timings
+            )
             for sink in sinks:
                 sink.write(rows)
             if bar is not None:
@@ -311,11 +293,55 @@ def restore_run(
     return restored
 
 
-def checkpoint_due(config: Config, last_saved: int, done: int, total: int) -> bool:
-    """Whether a chunk ending at iteration ``done`` saves: a multiple of checkpoint_every was
-    passed since ``last_saved``, or the run is at its end."""
+def start_run(
+    ctx: Context,
+    warm_fn: Callable,
+    chunk_fn: Callable,
+    keys: jax.Array,
+    restored: checkpoint_lib.Restored | None,
+    timings: dict[str, float],
+) -> tuple[LoopState, MetricsHistory, concurrent.futures.Future]:
+    """The loop state to start from (warmed up, or restored), its metrics so far, and the
+    loop's program compiling.
+
+    A fresh run compiles the loop's program in a second thread while the warm-up
+    compiles and runs: XLA compiles outside the GIL, and the two are independent programs
+    (the loop needs only the warm-up's output shapes), so the seconds to the first
+    iteration fall from warm-up + loop compile towards the larger of the two.
+    """
+    if restored is None:
+        start = time.perf_counter()
+        warm = warm_fn.lower(keys)
+        compiling = compile_in_background(ctx, chunk_fn, warm.out_info)
+        state = jax.block_until_ready(warm.compile()(keys))
+        timings["warm_up_s"] = time.perf_counter() - start
+        history = MetricsHistory(ctx.num_iterations)
+    else:
+        state, history = restored.state, MetricsHistory(ctx.num_iterations, restored.metrics)
+        compiling = compile_in_background(ctx, chunk_fn, jax.eval_shape(lambda s: s, state))
+    return sharding_lib.place(ctx.mesh, state), history, compiling
+
+
+def save_if_due(
+    store: checkpoint_lib.Checkpointer | None,
+    config: Config,
+    signature: dict | None,
+    last_saved: int,
+    done: int,
+    total: int,
+    state: LoopState,
+    history: MetricsHistory,
+    timings: dict[str, float],
+) -> int:
+    """Saves after a chunk ending at iteration ``done`` when a multiple of checkpoint_every
+    was passed since ``last_saved`` or the run is at its end; the iteration last saved."""
     every = config.checkpoint_every
-    return done // every > last_saved // every or done == total
+    if store is None or not (done // every > last_saved // every or done == total):
+        return last_saved
+    saving = time.perf_counter()
+    store.save(done, state, history.rows(), signature)
+    timings["checkpoint_s"] = timings.get("checkpoint_s", 0.0) + time.perf_counter() - saving
+    return done
 
 
 class MetricsHistory:
