@@ -26,6 +26,11 @@ Written under ``--results-dir``:
 - ``curves_<env>.png``: learning curves, mean ± std over seeds against env steps (the
   paper's sample-fair x-axis: one-parent algorithms run K times as many iterations).
 
+- ``checkpoints/<env>/<run>/`` (with ``--checkpoint-every N``): the run's latest
+  checkpoint (all seeds), so that a sweep killed mid-run continues that run from its last
+  checkpoint when started again, with the same result; a rerun (``--force``, or a changed
+  config) and a checkpoint that cannot be resumed start the run afresh.
+
 A run that the config rejects (for example ME-ES on an action-characterized task, which
 the paper leaves out, §4.3) is reported as skipped, with the reason, and shown as "n/a".
 """
@@ -37,6 +42,7 @@ import dataclasses
 import itertools
 import json
 import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -48,6 +54,7 @@ import tyro
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import envs  # noqa: E402
+from edocs_jax.checkpoint import RESUMABLE_FIELDS, CheckpointError  # noqa: E402
 from edocs_jax.config import Config  # noqa: E402
 from edocs_jax.multi import train_seeds  # noqa: E402
 from edocs_jax.selection import ALGORITHMS, num_iterations  # noqa: E402
@@ -95,6 +102,10 @@ class Sweep:
     """A small sweep on point_maze (about a minute on a CPU): 2 seeds, a tiny budget, four algorithms."""
     force: bool = False
     """Rerun runs whose results already exist."""
+    checkpoint_every: int | None = None
+    """Checkpoint each run every N iterations under ``results_dir/checkpoints/`` and continue a
+    run that was killed from its last checkpoint when the sweep is started again; None: no
+    checkpoints (each run is one compiled chunk)."""
 
 
 def parse_overrides(items: tuple[str, ...]) -> dict[str, Any]:
@@ -160,13 +171,27 @@ def config_of(sweep: Sweep, run: Run) -> Config:
         config = Config.paper(run.env, **fields)
     else:
         config = Config(env=run.env, **fields)
-    # The whole run in one compiled chunk: nothing is shown between chunks here.
-    return config.replace(log_every=num_iterations(ALGORITHMS[run.algo], config))
+    iterations = num_iterations(ALGORITHMS[run.algo], config)
+    if sweep.checkpoint_every is None:
+        # The whole run in one compiled chunk: nothing is shown between chunks here.
+        return config.replace(log_every=iterations)
+    every = min(sweep.checkpoint_every, iterations)
+    return config.replace(
+        log_every=every,
+        checkpoint_dir=str(checkpoint_dir(sweep, run)),
+        checkpoint_every=every,
+        checkpoint_keep=1,
+    )
+
+
+def checkpoint_dir(sweep: Sweep, run: Run) -> Path:
+    """Where ``run``'s checkpoints go (with ``--checkpoint-every``)."""
+    return sweep.results_dir / "checkpoints" / run.env / Path(run.filename).stem
 
 
 def comparable(config: Config) -> dict[str, Any]:
     """The config as stored, without the fields that do not change results."""
-    out = {k: v for k, v in dataclasses.asdict(config).items() if k not in ("seed", "quiet", "log_every")}
+    out = {k: v for k, v in dataclasses.asdict(config).items() if k != "seed" and k not in RESUMABLE_FIELDS}
     return json.loads(json.dumps(out, default=str))
 
 
@@ -180,12 +205,16 @@ def scalar_metrics(metrics: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 def execute(sweep: Sweep, config: Config) -> tuple[list[dict[str, np.ndarray]], dict[str, float]]:
     """Per-seed scalar metrics of the run, and its timings."""
+    resume = "auto" if config.checkpoint_dir is not None else False  # a killed run continues
     if sweep.vmap_seeds:
-        batch = train_seeds(config, sweep.seeds)
+        batch = train_seeds(config, sweep.seeds, resume=resume)
         return [scalar_metrics({k: v[i] for k, v in batch.metrics.items()}) for i in range(len(batch))], batch.timings
     per_seed, timings = [], {}
     for seed in sweep.seeds:
-        result = train(config.replace(seed=seed))
+        seed_config = config.replace(seed=seed)
+        if config.checkpoint_dir is not None:
+            seed_config = seed_config.replace(checkpoint_dir=str(Path(config.checkpoint_dir) / f"seed{seed}"))
+        result = train(seed_config, resume=resume)
         per_seed.append(scalar_metrics(result.metrics))
         for k, v in result.timings.items():
             timings[k] = timings.get(k, 0.0) + v
@@ -212,9 +241,17 @@ def run_one(sweep: Sweep, run: Run) -> dict[str, Any]:
         if record.get("config") == stored and record.get("seeds") == list(sweep.seeds):
             print(f"  {run.env:<20} {run.label:<28} done before, skipped")
             return {"run": run, **record}
+    if config.checkpoint_dir is not None and (sweep.force or path.exists()):
+        # A rerun (forced, or the stored result is of another config or seeds) starts afresh.
+        shutil.rmtree(config.checkpoint_dir, ignore_errors=True)
     start = time.perf_counter()
     try:
-        per_seed, timings = execute(sweep, config)
+        try:
+            per_seed, timings = execute(sweep, config)
+        except CheckpointError as error:  # a killed run of another config or seeds, or a corrupt save
+            print(f"  {run.env:<20} {run.label:<28} not resumed, starting afresh: {str(error).splitlines()[0]}")
+            shutil.rmtree(config.checkpoint_dir, ignore_errors=True)
+            per_seed, timings = execute(sweep, config)
     except ValueError as error:  # raised while tracing, e.g. a grid algorithm on an unbounded env
         print(f"  {run.env:<20} {run.label:<28} skipped: {error}")
         return {"run": run, "skipped": str(error)}

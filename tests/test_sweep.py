@@ -71,3 +71,46 @@ def test_finished_runs_are_skipped(tmp_path, monkeypatch):
 def test_vmapped_chunks_divide_the_run():
     assert [chunk_length(n, 10) for n in (20, 13, 7, 100, 1)] == [10, 1, 7, 10, 1]
     assert all(n % chunk_length(n, 6) == 0 for n in np.arange(1, 60))
+
+
+class Killed(Exception):
+    pass
+
+
+def test_a_killed_run_continues_from_its_checkpoint_with_the_same_result(tmp_path, monkeypatch, capsys):
+    from edocs_jax import checkpoint, multi
+
+    plain = sweep.Sweep(algos=("vanilla_es",), seeds=(0, 1), quick=True, results_dir=tmp_path / "plain")
+    run = sweep.runs_of(plain)[0]
+    reference = sweep.run_one(plain, run)
+    s = dataclasses.replace(plain, results_dir=tmp_path / "ck", checkpoint_every=2)
+    config = sweep.config_of(s, run)
+    assert config.checkpoint_every == 2 and sweep.comparable(config) == reference["config"]
+    real_save = multi.save_if_due
+
+    def save_then_die(*args):
+        saved = real_save(*args)
+        if saved == 4:
+            raise Killed
+        return saved
+
+    monkeypatch.setattr(multi, "save_if_due", save_then_die)
+    with pytest.raises(Killed):
+        sweep.run_one(s, run)
+    monkeypatch.undo()
+    result = s.results_dir / "runs" / "point_maze" / "vanilla_es.json"
+    assert not result.exists() and checkpoint.steps(config.checkpoint_dir) == [4]
+    resumed = sweep.run_one(s, run)
+    assert "restore_s" in resumed["timings"] and "warm_up_s" not in resumed["timings"]
+    assert resumed["metrics"] == reference["metrics"]
+    assert json.loads(result.read_text())["metrics"] == reference["metrics"]
+    # A killed run of other seeds is not resumed: the run starts afresh.
+    other = dataclasses.replace(s, seeds=(0, 2))
+    monkeypatch.setattr(multi, "save_if_due", save_then_die)
+    with pytest.raises(Killed):
+        sweep.run_one(other, run)
+    monkeypatch.undo()
+    result.unlink()
+    again = sweep.run_one(s, run)
+    assert "not resumed, starting afresh" in capsys.readouterr().out
+    assert "warm_up_s" in again["timings"] and again["metrics"] == reference["metrics"]
