@@ -110,6 +110,7 @@ def train_seeds(
     if not seeds:
         raise ValueError("train_seeds needs at least one seed")
     check_resume(config, resume)
+    started = time.perf_counter()
     iterations = num_iterations(get(config.algo), config)
     config = config.replace(seed=seeds[0], log_every=chunk_length(iterations, config.log_every))
     ctx, algorithm = build(config, env)
@@ -123,13 +124,12 @@ def train_seeds(
     )
     try:
         signature = None if store is None else seeds_signature(ctx, seeds)
-        start = time.perf_counter()
         restored = restore_run(
             store, signature, resume, keys, lambda: jax.eval_shape(warm_fn, keys), chunk_fn, timings, seeds_axis=True
         )
         state, history, compiling = start_run(ctx, warm_fn, chunk_fn, keys, restored, timings)
         chunk = compiling.result()
-        timings["to_compiled_loop_s"] = time.perf_counter() - start
+        timings["to_compiled_loop_s"] = time.perf_counter() - started  # from build, as train() counts it
         done = last_saved = int(state.iteration[0])
         start = time.perf_counter()
         while done < ctx.num_iterations:

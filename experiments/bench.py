@@ -656,17 +656,13 @@ def run_probe(batches: list[int], flags: str, cpu_smoke: bool, timeout: float) -
     cmd = [sys.executable, os.path.abspath(__file__), "--probe-rollouts", ",".join(map(str, batches))]
     if cpu_smoke:
         cmd.append("--cpu-smoke")
+    rows = lambda out: [json.loads(line[6:]) for line in out.splitlines() if line.startswith("PROBE ")]  # noqa: E731
     try:
         done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired as e:
+    except subprocess.TimeoutExpired as e:  # its stdout is bytes even with text=True
         out = e.stdout if isinstance(e.stdout, str) else (e.stdout or b"").decode()
-        return [json.loads(line[6:]) for line in out.splitlines() if line.startswith("PROBE ")] + [
-            {"error": f"timed out after {timeout:.0f}s"}
-        ]
-    rows = [json.loads(line[6:]) for line in done.stdout.splitlines() if line.startswith("PROBE ")]
-    if done.returncode != 0:
-        rows.append({"error": done.stderr[-800:]})
-    return rows
+        return rows(out) + [{"error": f"timed out after {timeout:.0f}s"}]
+    return rows(done.stdout) + ([{"error": done.stderr[-800:]}] if done.returncode != 0 else [])
 
 
 def main(argv: list[str]) -> None:
@@ -861,31 +857,28 @@ def main(argv: list[str]) -> None:
     def section_scale():
         aw = make_env("antwall")
         known = {r["batch"]: r for r in ceiling.values() if r.get("env") == "antwall" and r.get("which") == "bare"}
+        fields = ("steps_per_s", "seconds", "compile_s", "memory")
+
+        def add(row: dict[str, Any]) -> None:
+            B = row["batch"]
+            if B in known:
+                row.update({k: known[B][k] for k in fields})
+            elif budget() < 25 + B * sizes.antwall_length / 2e6 * (sizes.rollout_reps + 1):
+                row["skipped"] = "time budget"
+            else:
+                r = measure_rollout(aw, sizes.hidden, B, sizes.antwall_length, max(1, sizes.rollout_reps - 1))
+                row.update({k: r[k] for k in fields})
+            scale["rows"].append(row)
+            log("scale", row)
+            report.put("scale", scale)
+
         # Small batches first: the K offspring's evaluation (B = K) and the peer's 2n rollouts
         # (B = 200) show whether a step costs latency rather than throughput there.
         for B in (K, 2 * sizes.num_pairs):
-            if B not in known and budget() > 40:
-                r = measure_rollout(aw, sizes.hidden, B, sizes.antwall_length, max(1, sizes.rollout_reps - 1))
-                row = {"num_pairs": None, "seeds": 1, "batch": B}
-                row.update({k: r[k] for k in ("steps_per_s", "seconds", "compile_s", "memory")})
-                scale["rows"].append(row)
-                log("scale", row)
-                report.put("scale", scale)
+            add({"num_pairs": None, "seeds": 1, "batch": B})
         for S in sizes.scale_seeds:
             for n in sizes.scale_pairs:
-                B = S * K * 2 * n
-                row = {"num_pairs": n, "seeds": S, "batch": B}
-                if B in known:
-                    row.update({k: known[B][k] for k in ("steps_per_s", "seconds", "compile_s", "memory")})
-                elif budget() < 25 + B * sizes.antwall_length / 2e6 * (sizes.rollout_reps + 1):
-                    row["skipped"] = "time budget"
-                else:
-                    r = measure_rollout(aw, sizes.hidden, B, sizes.antwall_length, max(1, sizes.rollout_reps - 1))
-                    r.pop("returns")
-                    row.update({k: r[k] for k in ("steps_per_s", "seconds", "compile_s", "memory")})
-                scale["rows"].append(row)
-                log("scale", row)
-                report.put("scale", scale)
+                add({"num_pairs": n, "seeds": S, "batch": S * K * 2 * n})
 
     run("scale", 30, section_scale)
 

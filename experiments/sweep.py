@@ -204,8 +204,26 @@ def scalar_metrics(metrics: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
 
 
 def execute(sweep: Sweep, config: Config) -> tuple[list[dict[str, np.ndarray]], dict[str, float]]:
-    """Per-seed scalar metrics of the run, and its timings."""
-    resume = "auto" if config.checkpoint_dir is not None else False  # a killed run continues
+    """Per-seed scalar metrics of the run, and its timings.
+
+    With checkpoints, a killed run continues from its last one; a checkpoint that cannot
+    be resumed (of other seeds or another config, or a corrupt save) is removed and the
+    run starts afresh.
+    """
+    if config.checkpoint_dir is None:
+        return run_seeds(sweep, config, resume=False)
+    try:
+        return run_seeds(sweep, config, resume="auto")
+    except CheckpointError as error:
+        print(f"  checkpoint {config.checkpoint_dir} not resumed, starting afresh: {str(error).splitlines()[0]}")
+        shutil.rmtree(config.checkpoint_dir, ignore_errors=True)
+        return run_seeds(sweep, config, resume=False)
+
+
+def run_seeds(
+    sweep: Sweep, config: Config, resume: bool | Literal["auto"]
+) -> tuple[list[dict[str, np.ndarray]], dict[str, float]]:
+    """The run's seeds, vmapped in one program or one after another."""
     if sweep.vmap_seeds:
         batch = train_seeds(config, sweep.seeds, resume=resume)
         return [scalar_metrics({k: v[i] for k, v in batch.metrics.items()}) for i in range(len(batch))], batch.timings
@@ -246,12 +264,7 @@ def run_one(sweep: Sweep, run: Run) -> dict[str, Any]:
         shutil.rmtree(config.checkpoint_dir, ignore_errors=True)
     start = time.perf_counter()
     try:
-        try:
-            per_seed, timings = execute(sweep, config)
-        except CheckpointError as error:  # a killed run of another config or seeds, or a corrupt save
-            print(f"  {run.env:<20} {run.label:<28} not resumed, starting afresh: {str(error).splitlines()[0]}")
-            shutil.rmtree(config.checkpoint_dir, ignore_errors=True)
-            per_seed, timings = execute(sweep, config)
+        per_seed, timings = execute(sweep, config)
     except ValueError as error:  # raised while tracing, e.g. a grid algorithm on an unbounded env
         print(f"  {run.env:<20} {run.label:<28} skipped: {error}")
         return {"run": run, "skipped": str(error)}
