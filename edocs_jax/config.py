@@ -20,6 +20,7 @@ from typing import Any
 from envs.base import BEHAVIORS
 
 SHAPINGS = ("centered_ranks", "none")
+BUDGETS = ("run", "slot")
 CLUSTERINGS = ("kmeans", "ward", "spectral", "birch")
 
 
@@ -52,9 +53,21 @@ class Config:
     seed: int = 0
     """PRNG seed; the same config and seed give the same result."""
 
-    # -- budget (Algorithm 1) --
-    num_generations: int = 300
-    """T: ES generations per reproduced policy slot over the whole run (paper: 3000)."""
+    # -- budget (Algorithm 1, §4) --
+    num_generations: int = 1500
+    """T: ES generations of the whole run, all reproduced policies together (paper: 3000).
+
+    §4 gives every algorithm "the same number (i.e., 3000) of generations of ES optimizer"
+    and counts 600 x-axis units of five generations each: 600 × 5 = 3000 only holds if T
+    counts every generation of every policy, so an algorithm reproducing K policies an
+    iteration runs T / (T'·K) iterations (EDO-CS on AntWall: 3000 / (10·5) = 60) and one
+    reproducing a single policy T / T' (Vanilla ES: 300). Every algorithm then spends the
+    same env steps, the sample-wise fair comparison §4 asks for. Algorithm 1's counter
+    (t = t + T' until T) read per policy slot is ``budget_per = "slot"``."""
+    budget_per: str = "run"
+    """What T counts: "run" (§4, above: all generations of the run; T must be a multiple of
+    T'·K) or "slot" (T generations per policy slot: K·T in all, the same iterations T / T'
+    for every K, as Figure 6's "same number of iterations")."""
     generations_per_iteration: int = 10
     """T': ES generations each selected policy is updated for in one iteration."""
 
@@ -153,9 +166,9 @@ class Config:
         return paper_config(env, **overrides)
 
     @property
-    def num_iterations(self) -> int:
-        """Iterations of an algorithm that reproduces K policies each (T / T')."""
-        return self.num_generations // self.generations_per_iteration
+    def total_generations(self) -> int:
+        """ES generations the run spends in all, over every policy it reproduces."""
+        return self.num_generations * (self.num_selected if self.budget_per == "slot" else 1)
 
 
 def _require(ok: bool, field: str, value: Any, valid: str) -> None:
@@ -203,11 +216,18 @@ def validate(config: Config) -> None:
         "novelty_k",
     ):
         _positive_int(config, field)
+    _require(config.budget_per in BUDGETS, "budget_per", config.budget_per, f"must be one of {BUDGETS}")
+    # Every algorithm reproduces 1 or K policies an iteration of T' generations each, so a
+    # run of T generations in all is a whole number of iterations for both when T'·K divides T.
+    per_iteration = config.generations_per_iteration * (config.num_selected if config.budget_per == "run" else 1)
     _require(
-        config.num_generations % config.generations_per_iteration == 0,
+        config.num_generations % per_iteration == 0,
         "num_generations",
         config.num_generations,
-        f"must be a multiple of generations_per_iteration (T' = {config.generations_per_iteration})",
+        f"must be a multiple of {per_iteration} ("
+        + ("T'·K: the generations of one K-policy iteration, when budget_per = 'run'"
+           if config.budget_per == "run" else "T', the generations of one iteration")
+        + ")",
     )
     _require(
         config.num_selected <= config.archive_size,

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Literal
 
 import jax
@@ -66,6 +66,7 @@ class SeedsResult:
     config: Config
     timings: dict[str, float]
     resumed_from: int | None = None  # the checkpoint's iteration, when resumed
+    finished: bool = True  # False when ``on_chunk`` stopped the run before its budget
 
     def __len__(self) -> int:
         return len(self.seeds)
@@ -96,7 +97,11 @@ def seeds_signature(ctx: Any, seeds: Sequence[int]) -> dict[str, Any]:
 
 
 def train_seeds(
-    config: Config, seeds: Sequence[int], env: Any = None, resume: bool | Literal["auto"] = False
+    config: Config,
+    seeds: Sequence[int],
+    env: Any = None,
+    resume: bool | Literal["auto"] = False,
+    on_chunk: Callable[[int, LoopState], bool | None] | None = None,
 ) -> SeedsResult:
     """Runs ``config`` once per seed of ``seeds`` (``config.seed`` is ignored), vmapped.
 
@@ -105,6 +110,12 @@ def train_seeds(
     :func:`edocs_jax.train` does for one seed; ``resume`` (True, "auto" or False, as
     there) continues from the latest checkpoint, which must be of the same config and
     the same seeds.
+
+    ``on_chunk(done, state)``, if given, is called after every compiled chunk with the
+    iterations done so far and the stacked loop state; when it returns True the run stops
+    there, a checkpoint is saved (with ``checkpoint_dir``), and the result holds the
+    iterations done (``finished`` False): how a caller with a wall-clock budget stops a
+    run that a later call resumes.
     """
     seeds = tuple(int(s) for s in seeds)
     if not seeds:
@@ -132,7 +143,8 @@ def train_seeds(
         timings["to_compiled_loop_s"] = time.perf_counter() - started  # from build, as train() counts it
         done = last_saved = int(state.iteration[0])
         start = time.perf_counter()
-        while done < ctx.num_iterations:
+        stop = False
+        while done < ctx.num_iterations and not stop:
             state, metrics = chunk(state)
             metrics = jax.device_get(metrics)
             kept = int(state.iteration[0]) - done  # rows past the budget were skipped
@@ -140,8 +152,11 @@ def train_seeds(
             # history rows are iterations, each (S, ...): the layout the checkpoint stores
             history.extend({k: np.swapaxes(v[:, :kept], 0, 1) for k, v in metrics.items()})
             timings.setdefault("first_chunk_s", time.perf_counter() - start)
+            stop = on_chunk is not None and bool(on_chunk(done, state)) and done < ctx.num_iterations
+            # A stop saves as the end of the run does, so that a resume loses nothing.
             last_saved = save_if_due(
-                store, config, signature, last_saved, done, ctx.num_iterations, state, history, timings
+                store, config, signature, last_saved, done, done if stop else ctx.num_iterations, state, history,
+                timings,
             )
         timings["loop_s"] = time.perf_counter() - start
     finally:
@@ -155,6 +170,7 @@ def train_seeds(
         config=ctx.config,
         timings=timings,
         resumed_from=None if restored is None else restored.step,
+        finished=done == ctx.num_iterations,
     )
 
 

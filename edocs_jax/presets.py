@@ -3,7 +3,9 @@
 From the paper (§4 and Appendix A.1, Tables 3 and 4), for every algorithm alike:
 
 - K = 5 policies selected per iteration (the tables' "population size"), M = 2
-  candidates per cluster, bandit arms λ ∈ {0, 0.5}, T = 3000 ES generations;
+  candidates per cluster, bandit arms λ ∈ {0, 0.5}, T = 3000 ES generations in all
+  (every generation of every reproduced policy: 60 EDO-CS iterations of K = 5 policies
+  at T' = 10, 300 Vanilla ES iterations; ``Config.num_generations``);
 - per task, the archive size l, the generations per iteration T', the perturbation scale
   σ and the Adam step size η:
 

@@ -913,10 +913,10 @@ def paper_budget(seeds_run: dict[str, Any], brax: dict[str, Any] | None, sizes: 
     """Wall time of the paper's AntWall budget, extrapolated from measured iterations."""
     S = seeds_run["seeds"]
     per_seed = sizes.paper_generations * sizes.paper_rollouts * sizes.paper_length  # 240M
-    steps_per_iteration_per_seed = seeds_run["expected_steps_per_iteration"] / S
     fixed = seeds_run["to_first_iteration_s"] - seeds_run["first_iteration_s"]
     rows = []
-    # EDO-CS on the same per-seed budget of env steps (240M: 60 iterations of K=5, T'=10)
+    # EDO-CS at the paper's per-seed budget (240M env steps: T = 3000 generations in all,
+    # 60 iterations of K = 5, T' = 10; Config.paper("antwall"))
     iterations = per_seed / (seeds_run["expected_steps_per_iteration"] / S)
     rows.append(
         {
@@ -925,31 +925,21 @@ def paper_budget(seeds_run: dict[str, Any], brax: dict[str, Any] | None, sizes: 
             "minutes": (fixed + iterations * seeds_run["iteration_s"]) / 60,
         }
     )
-    # EDO-CS as Config.paper("antwall") runs it: T = 3000 generations per slot, 300 iterations of K = 5
-    paper_iterations = sizes.paper_generations // seeds_run["generations_per_iteration"]
-    rows.append(
-        {
-            "what": f"EDO-CS, {S} seeds vmapped, Config.paper('antwall') ({paper_iterations} iterations × K·T')",
-            "steps_per_seed": paper_iterations * steps_per_iteration_per_seed,
-            "minutes": (fixed + paper_iterations * seeds_run["iteration_s"]) / 60,
-        }
-    )
     if brax and "generation_s" in brax:
-        for steps in (per_seed, paper_iterations * steps_per_iteration_per_seed):
-            generations = steps / (brax["num_envs"] * brax["episode_length"])
-            one = brax["compile_estimate_s"] + generations * brax["generation_s"]
-            rows.append(
-                {
-                    "what": f"Brax ES, {S} runs one after another (population {brax['population_size']})",
-                    "steps_per_seed": steps,
-                    "minutes": S * one / 60,
-                }
-            )
+        generations = per_seed / (brax["num_envs"] * brax["episode_length"])
+        one = brax["compile_estimate_s"] + generations * brax["generation_s"]
+        rows.append(
+            {
+                "what": f"Brax ES, {S} runs one after another (population {brax['population_size']})",
+                "steps_per_seed": per_seed,
+                "minutes": S * one / 60,
+            }
+        )
         rows.append(
             {
                 "what": "speed-up, 240M steps/seed",
                 "steps_per_seed": per_seed,
-                "minutes": rows[2]["minutes"] / rows[0]["minutes"],
+                "minutes": rows[1]["minutes"] / rows[0]["minutes"],
             }
         )
     return rows

@@ -44,6 +44,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import envs  # noqa: E402
 from edocs_jax import Config, train  # noqa: E402
 from edocs_jax.presets import PAPER_TASKS  # noqa: E402
+from edocs_jax.selection import ALGORITHMS  # noqa: E402
 
 
 def parse_overrides(pairs: list[str]) -> dict[str, Any]:
@@ -63,7 +64,8 @@ def parse_overrides(pairs: list[str]) -> dict[str, Any]:
 def bench_task(task: str, iterations: int, algo: str, backend: str, overrides: dict[str, Any]) -> dict[str, Any]:
     """Trains ``task`` for ``iterations`` iterations at the paper's settings; returns the timings."""
     base = Config.paper(task, algo=algo, quiet=True, log_every=1, **overrides)
-    config = base.replace(num_generations=iterations * base.generations_per_iteration)
+    parents = ALGORITHMS[algo].num_parents(base)  # num_generations counts every policy's generations
+    config = base.replace(num_generations=iterations * base.generations_per_iteration * parents)
     start = time.perf_counter()
     env = envs.make(task, backend=backend)
     build_s = time.perf_counter() - start

@@ -72,10 +72,10 @@ def device_memory() -> dict[str, int] | None:
 
 
 def soak_config(iterations: int, log_every: int, workdir: Path) -> Config:
-    """A tiny EDO-CS run of ``iterations`` iterations (T' = 1, so T = iterations)."""
+    """A tiny EDO-CS run of ``iterations`` iterations (T' = 1 and K = 2, so T = 2·iterations)."""
     return Config(
         env="point_maze",
-        num_generations=iterations,
+        num_generations=2 * iterations,
         generations_per_iteration=1,
         num_selected=2,
         candidates_per_cluster=2,

@@ -90,7 +90,7 @@ def config_for(env: str, devices: int, mode: str, sizes: Sizes) -> Config:
         num_pairs=pairs,
         num_selected=sizes.num_selected,
         generations_per_iteration=tprime,
-        num_generations=tprime * 1000,
+        num_generations=tprime * sizes.num_selected * 1000,  # 1000 iterations
         archive_size=sizes.archive_size,
         novelty_k=sizes.novelty_k,
         episode_length=dict(sizes.lengths)[env],

@@ -4,7 +4,8 @@
     python experiments/sweep.py --envs antwall halfcheetah_fwdbwd --preset paper
     python experiments/sweep.py --algos edocs --envs hopper --preset paper \\
         --grid-generations-per-iteration 5 10 15 20            # Table 8 (T')
-    python experiments/sweep.py --algos edocs --grid-num-selected 3 5 7 9    # Table 9 (K)
+    python experiments/sweep.py --algos edocs --grid-num-selected 3 5 7 9    # Table 9 (K, equal env steps)
+    python experiments/sweep.py --algos edocs --grid-num-selected 3 5 7 9 --k-budget iterations  # Figure 6
     python experiments/sweep.py --set sigma=0.02 'lambda_arms=(0.0, 0.5)'     # any Config fields
 
 One *run* is an (env, algorithm, hyper-parameter setting); its seeds are vmapped inside one
@@ -49,7 +50,6 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
-import tyro
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -67,7 +67,7 @@ GRID_FIELDS = {
     "archive_size": "l",
 }
 # The quick sweep: a small budget on the deceptive point maze.
-QUICK = dict(num_generations=60, num_pairs=20)  # with point_maze's own settings otherwise
+QUICK = dict(num_generations=300, num_pairs=20)  # with point_maze's own settings otherwise
 QUICK_ALGOS = ("edocs", "qd_rl", "nsr_es", "vanilla_es")
 SCALARS = ("iteration", "best_reward", "mean_reward", "archive_size", "env_steps", "nonfinite_episodes")
 
@@ -85,11 +85,17 @@ class Sweep:
     preset: Literal["default", "paper"] = "default"
     """"paper": each env's settings of Tables 3-4 (``Config.paper``); "default": ``Config``'s."""
     num_generations: int | None = None
-    """T, ES generations per policy slot (the paper: 3000); None: the preset's."""
+    """T, ES generations of the whole run, all reproduced policies together (the paper:
+    3000, ``Config.num_generations``); None: the preset's."""
     grid_generations_per_iteration: tuple[int, ...] = ()
     """T' values to sweep (Table 8); empty: the preset's only."""
     grid_num_selected: tuple[int, ...] = ()
-    """K values to sweep (Table 9, at equal env steps); empty: the preset's only."""
+    """K values to sweep; empty: the preset's only. ``k_budget`` says what they share."""
+    k_budget: Literal["env_steps", "iterations"] = "env_steps"
+    """What every run spends alike: "env_steps" (Table 9, "the same number of interactions
+    with the environment": T generations in all, whatever K) or "iterations" (Figure 6:
+    T generations per policy slot, so K·T in all, ``Config.budget_per = "slot"``). The
+    table names the one used."""
     grid_archive_size: tuple[int, ...] = ()
     """l values to sweep (Figure 7); empty: the preset's only."""
     set: tuple[str, ...] = ()
@@ -165,6 +171,8 @@ def config_of(sweep: Sweep, run: Run) -> Config:
     if sweep.num_generations is not None:
         fields["num_generations"] = sweep.num_generations
     fields.update(dict(run.setting))
+    if sweep.k_budget == "iterations":
+        fields["budget_per"] = "slot"
     fields.update(parse_overrides(sweep.set))
     fields["seed"] = sweep.seeds[0]
     if sweep.preset == "paper":
@@ -296,6 +304,18 @@ def final_values(record: dict[str, Any], metric: str) -> np.ndarray | None:
     return np.asarray([m[metric][-1] for m in record["metrics"]], np.float64)
 
 
+def budget_note(records: list[dict[str, Any]]) -> str:
+    """What the runs of the table spent alike: equal env steps or equal iterations."""
+    per = {r["config"].get("budget_per", "run") for r in records if "config" in r}
+    if not per:
+        return ""
+    if per == {"slot"}:
+        return "Equal iterations: T ES generations per policy slot (K·T in all; Figure 6's comparison)."
+    if per == {"run"}:
+        return "Equal env steps: T ES generations in all for every run (§4, Table 9's comparison)."
+    return "Mixed budgets: some runs count T per policy slot, others in all."
+
+
 def table(records: list[dict[str, Any]]) -> str:
     labels = list(dict.fromkeys(r["run"].label for r in records))
     by_key = {(r["run"].env, r["run"].label): r for r in records}
@@ -332,7 +352,7 @@ def table(records: list[dict[str, Any]]) -> str:
     skipped = [r for r in records if "skipped" in r]
     notes = [f"- {r['run'].env} / {r['run'].label}: skipped: {r['skipped']}" for r in skipped]
     seeds = next((r["seeds"] for r in records if "seeds" in r), [])
-    header = f"Final values, mean ± std over seeds {seeds}; bold: the best mean of the row.\n\n"
+    header = f"Final values, mean ± std over seeds {seeds}; bold: the best mean of the row. {budget_note(records)}\n\n"
     return header + "\n".join(lines) + ("\n\n" + "\n".join(notes) if notes else "") + "\n"
 
 
@@ -391,4 +411,6 @@ def main(sweep: Sweep) -> Path:
 
 
 if __name__ == "__main__":
+    import tyro  # the command line only: experiments/paper.py imports this module on hosts without tyro
+
     main(tyro.cli(Sweep))

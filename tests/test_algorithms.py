@@ -21,7 +21,7 @@ from edocs_jax.selection import ALGORITHMS
 
 TINY = dict(
     env="point_maze",
-    num_generations=2,
+    num_generations=6,  # in all: 2 iterations of K = 3 parents, 6 of one
     generations_per_iteration=1,
     num_selected=3,
     archive_size=6,
@@ -74,7 +74,7 @@ def test_runs_with_finite_metrics_of_the_right_shape(case):
     assert np.all(np.diff(m["env_steps"]) > 0)
     # Sample-fair: every algorithm spends the same env steps (no early termination here).
     episode = config.episode_length
-    slots = config.num_generations // config.generations_per_iteration * k
+    slots = config.total_generations // config.generations_per_iteration  # policies reproduced
     per_slot = config.generations_per_iteration * 2 * config.num_pairs * episode + episode
     assert m["env_steps"][-1] == config.archive_size * episode + slots * per_slot
     assert np.isfinite(m["best_goal_distance"]).all()

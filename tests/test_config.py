@@ -4,6 +4,7 @@ import pytest
 
 import edocs_jax
 from edocs_jax import Config
+from edocs_jax.selection import ALGORITHMS, num_iterations
 
 
 @pytest.mark.parametrize(
@@ -61,3 +62,31 @@ def test_defaults_are_valid_and_resolved_by_the_env():
     assert ctx.config.episode_length == 50
     assert ctx.config.behavior == "final_state"
     assert ctx.config.insert_threshold == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize("algo", sorted(ALGORITHMS))
+def test_the_paper_budget_is_3000_generations_in_all_for_every_algorithm(algo):
+    """§4: 3000 ES generations per run, whatever the algorithm reproduces an iteration:
+    60 EDO-CS iterations of K = 5 policies at T' = 10 on AntWall, 300 of Vanilla ES, and
+    240M perturbation-rollout env steps per seed for every one of them."""
+    config = Config.paper("antwall", algo=algo)
+    algorithm = ALGORITHMS[algo]
+    parents = algorithm.num_parents(config)
+    iterations = num_iterations(algorithm, config)
+    assert iterations == (300 if parents == 1 else 60)
+    assert iterations * parents * config.generations_per_iteration == config.total_generations == 3000
+    rollout_steps = iterations * parents * config.generations_per_iteration * 2 * config.num_pairs
+    assert rollout_steps * config.episode_length == 240_000_000
+    # Algorithm 1's counter read per policy slot: K times the generations, the same iterations for every K.
+    per_slot = config.replace(budget_per="slot")
+    assert per_slot.total_generations == 15_000
+    assert num_iterations(algorithm, per_slot) == (1500 if parents == 1 else 300)
+
+
+def test_a_budget_that_is_not_whole_iterations_is_refused():
+    with pytest.raises(ValueError, match=r"num_generations.*multiple of 50 \(T'·K"):
+        Config(num_generations=3010, generations_per_iteration=10, num_selected=5)
+    per_slot = Config(num_generations=3010, generations_per_iteration=10, num_selected=5, budget_per="slot")
+    assert per_slot.total_generations == 5 * 3010  # whole iterations of T' = 10 per slot
+    with pytest.raises(ValueError, match="budget_per"):
+        Config(budget_per="episode")

@@ -38,7 +38,8 @@ def valid_values():
             "env": st.sampled_from(TINY_ENVS),
             "algo": st.sampled_from(sorted(ALGORITHMS)),
             "seed": st.integers(0, 2**32 - 1),
-            "num_generations": st.sampled_from([1, 2, 4, 6, 12]),
+            "num_generations": st.sampled_from([1, 2, 4, 6, 12, 24]),
+            "budget_per": st.sampled_from(["run", "slot"]),
             "generations_per_iteration": st.sampled_from([1, 2, 3, 4]),
             "num_selected": small,
             "candidates_per_cluster": small,
@@ -85,6 +86,7 @@ def invalid_value(field):
         "seed": st.sampled_from([-1, 2**32, 2**70, 1.5, "0", None, True]),
         "insert_threshold": st.sampled_from([-1.0, math.inf, math.nan, "0", True]),
         "clustering": st.sampled_from(["dbscan", "", None]),
+        "budget_per": st.sampled_from(["episode", "", None]),
         "l2_coeff": st.sampled_from([-0.1, math.inf, math.nan, "0", True]),
         "fitness_shaping": st.sampled_from(["softmax", None]),
         "lambda_arms": st.sampled_from([(), (1.5,), (-0.1, 0.5), (math.nan,), [0.0, 0.5], (True,), None]),
@@ -149,8 +151,12 @@ def wrong_fields(v):
     }
     wrong |= {f for f, ok in checks.items() if not ok}
     ok = lambda *fields: not (wrong & set(fields))  # noqa: E731 - relations between fields that are right
-    if ok("num_generations", "generations_per_iteration") and v["num_generations"] % v["generations_per_iteration"]:
-        wrong.add("num_generations")
+    if v["budget_per"] not in ("run", "slot"):
+        wrong.add("budget_per")
+    elif ok("num_generations", "generations_per_iteration", "num_selected"):
+        per_iteration = v["generations_per_iteration"] * (v["num_selected"] if v["budget_per"] == "run" else 1)
+        if v["num_generations"] % per_iteration:
+            wrong.add("num_generations")
     for f, rel in (("num_selected", "<="), ("candidates_per_cluster", "<="), ("novelty_k", "<")):
         if ok(f, "archive_size"):
             if (rel == "<=" and v[f] > v["archive_size"]) or (rel == "<" and v[f] >= v["archive_size"]):
@@ -203,7 +209,9 @@ def valid_configurations(draw):
     values.update(checkpoint_dir=None, metrics_path=None, tensorboard_dir=None)
     values["archive_size"] = max(values["archive_size"], values["num_selected"], values["candidates_per_cluster"],
                                  values["novelty_k"] + 1)
-    values["num_generations"] = values["generations_per_iteration"] * draw(st.integers(1, 3))
+    per_slot = values["num_selected"] if values["budget_per"] == "run" else 1
+    per_iteration = values["generations_per_iteration"] * per_slot
+    values["num_generations"] = per_iteration * draw(st.integers(1, 3))
     if values["fixed_lambda"] is not None and "fixed_lambda" not in ALGORITHMS[values["algo"]].ablations:
         values["fixed_lambda"] = None
     if "clustering" not in ALGORITHMS[values["algo"]].ablations:

@@ -31,7 +31,7 @@ from edocs_jax.checkpoint import CheckpointError
 from edocs_jax.train import ProgressBar, build
 
 ROOT = Path(__file__).resolve().parents[1]
-TINY = dict(num_generations=40, generations_per_iteration=5, num_pairs=8, archive_size=8, novelty_k=3,
+TINY = dict(num_generations=120, generations_per_iteration=5, num_pairs=8, archive_size=8, novelty_k=3,
             num_selected=3, episode_length=20, hidden_sizes=(8,), log_every=2, quiet=True)
 ITERATIONS = 8
 
@@ -521,7 +521,7 @@ def test_the_command_line_resumes_and_streams_metrics(monkeypatch, tmp_path, fla
 
     monkeypatch.setattr(train_module, "train", fake_train)
     with pytest.raises(Called):
-        cli.main(["--results-dir", str(tmp_path), "--num-generations", "20", *flags])
+        cli.main(["--results-dir", str(tmp_path), "--num-generations", "100", *flags])
     out = tmp_path / "point_maze_edocs_seed0"
     assert seen["resume"] == resume
     assert seen["config"].metrics_path == str(out / "metrics.jsonl")

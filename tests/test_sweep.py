@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from edocs_jax.multi import chunk_length
+from edocs_jax.selection import ALGORITHMS, num_iterations
 
 _spec = importlib.util.spec_from_file_location("sweep", Path(__file__).parents[1] / "experiments" / "sweep.py")
 sweep = importlib.util.module_from_spec(_spec)
@@ -26,6 +27,27 @@ def test_grids_expand_into_runs_with_labels():
     assert runs[0].filename == "edocs_generations_per_iteration5.json"
     config = sweep.config_of(dataclasses.replace(s, quick=True), runs[1])
     assert config.generations_per_iteration == 10 and config.algo == "edocs"
+
+
+def test_the_k_grid_compares_at_equal_env_steps_or_at_equal_iterations():
+    """Table 9 compares K at the same env steps (T in all), Figure 6 at the same iterations."""
+    base = sweep.Sweep(algos=("edocs",), grid_num_selected=(2, 5), quick=True)
+    steps = [sweep.config_of(base, run) for run in sweep.runs_of(base)]
+    assert [c.num_selected for c in steps] == [2, 5]
+    assert steps[0].total_generations == steps[1].total_generations == steps[0].num_generations
+    assert [num_iterations(ALGORITHMS["edocs"], c) for c in steps] == [15, 6]
+    alike = dataclasses.replace(base, k_budget="iterations")
+    iters = [sweep.config_of(alike, run) for run in sweep.runs_of(alike)]
+    assert [num_iterations(ALGORITHMS["edocs"], c) for c in iters] == [30, 30]
+    assert [c.total_generations for c in iters] == [600, 1500]
+    one_seed = [{"env_steps": [1.0], "best_reward": [0.0], "best_goal_distance": [1.0]}]
+    records = [
+        {"run": run, "config": sweep.comparable(c), "seeds": [0], "metrics": one_seed}
+        for run, c in zip(sweep.runs_of(alike), iters)
+    ]
+    assert "Equal iterations" in sweep.table(records)
+    records = [{**r, "config": sweep.comparable(c)} for r, c in zip(records, steps)]
+    assert "Equal env steps" in sweep.table(records)
 
 
 def record(env, algo, finals):

@@ -10,14 +10,14 @@ import edocs_jax
 import envs
 from edocs_jax import Config
 
-TINY = dict(num_generations=20, generations_per_iteration=5, num_pairs=8, archive_size=8, novelty_k=3,
+TINY = dict(num_generations=60, generations_per_iteration=5, num_pairs=8, archive_size=8, novelty_k=3,
             num_selected=3, episode_length=20, hidden_sizes=(8,), log_every=2, quiet=True)
 
 
 def test_train_returns_the_documented_result():
     config = Config(**TINY)
     result = edocs_jax.train(config)
-    iterations = config.num_generations // config.generations_per_iteration
+    iterations = config.num_generations // (config.generations_per_iteration * config.num_selected)
     archive = result.archive
     assert archive.params.shape[0] == config.archive_size
     assert archive.rewards.shape == (config.archive_size,)
@@ -39,7 +39,7 @@ def test_train_returns_the_documented_result():
 
 
 def test_iterations_not_a_multiple_of_the_chunk_are_run_exactly():
-    config = Config(**{**TINY, "num_generations": 35, "log_every": 3})  # 7 iterations, chunks of 3
+    config = Config(**{**TINY, "num_generations": 105, "log_every": 3})  # 7 iterations, chunks of 3
     result = edocs_jax.train(config)
     assert len(result.metrics["best_reward"]) == 7
     np.testing.assert_array_equal(result.metrics["iteration"], np.arange(1, 8))
@@ -119,11 +119,11 @@ def test_edocs_escapes_the_deceptive_maze_where_vanilla_es_stays_trapped():
     generations, EDO-CS gets past the trap in most of 8 seeds, Vanilla ES in few.
 
     A change in the last bits of any float (the number of seeds vmapped included) sends
-    single runs elsewhere: at T = 200, EDO-CS escaped in 3 to 6 of 8 seeds depending on
-    such bits, at T = 300 in 7 of 8 both times, Vanilla ES in 1 of 8 throughout."""
+    single runs elsewhere: at T = 1000 (in all, K = 5), EDO-CS escaped in 3 to 6 of 8 seeds depending on
+    such bits, at T = 1500 in 7 of 8 both times, Vanilla ES in 1 of 8 throughout."""
     from edocs_jax.multi import train_seeds
 
-    budget = dict(num_generations=300, num_pairs=50, log_every=10, quiet=True)
+    budget = dict(num_generations=1500, num_pairs=50, log_every=10, quiet=True)
     seeds = list(range(8))
     edocs = train_seeds(Config(algo="edocs", **budget), seeds)
     vanilla = train_seeds(Config(algo="vanilla_es", **budget), seeds)

@@ -38,8 +38,9 @@ class Algorithm(NamedTuple):
 
 
 def num_iterations(algorithm: Algorithm, config: Any) -> int:
-    """Iterations for the budget (paper §4): every algorithm spends T ES generations on
-    each of K policy slots, so one reproducing N parents an iteration runs (T / T')·K / N
-    iterations; Vanilla ES and NSR-ES (N = 1) run K times as many as EDO-CS."""
-    slots = config.num_generations // config.generations_per_iteration * config.num_selected
-    return max(slots // algorithm.num_parents(config), 1)
+    """Iterations for the budget (paper §4): every algorithm spends the same ES generations
+    in all (``Config.total_generations``), so one reproducing N parents an iteration for
+    T' generations each runs total / (T'·N) iterations; Vanilla ES and NSR-ES (N = 1) run
+    K times as many as EDO-CS."""
+    per_iteration = config.generations_per_iteration * algorithm.num_parents(config)
+    return config.total_generations // per_iteration

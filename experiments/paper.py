@@ -1,0 +1,515 @@
+"""The paper's experiments at the paper's budget, run piecewise on a GPU: plan, status, run, report.
+
+    python experiments/paper.py status                       # which runs of the plan are done, partial, missing
+    python experiments/paper.py run --budget-s 540           # run the plan in order for 540 s, then stop
+    python experiments/paper.py run --only antwall --budget-s 540
+    python experiments/paper.py report                       # tables and figures from the finished runs
+
+The plan (``PLAN``), in the order it runs, with the six seeds of §4 (2016-2021) vmapped
+in one program per run (:func:`edocs_jax.multi.train_seeds`):
+
+1. AntWall (Figure 2): every algorithm of Table 1 at ``Config.paper("antwall")``;
+2. Figure 4: the archive's behaviours of the EDO-CS AntWall run, recorded at every chunk;
+3. Table 5 on AntWall: EDO-CS with λ fixed at 0 and at 0.5 instead of the bandit;
+4. Table 2: HalfCheetahFwdBwd and AntFwdBwd, EDO-CS, QD-RL and Vanilla ES first;
+5. Figure 3: Hopper, Walker2d, Ant, Humanoid, every algorithm but ME-ES (§4.3).
+
+Every run spends the paper's budget (T = 3000 ES generations in all, ``Config.num_generations``)
+unless its entry states a fraction of it. GPU time comes in calls of at most ten minutes, so
+``run`` works against a wall-clock budget: it checkpoints every run after every chunk of
+iterations under ``results/paper/checkpoints/`` (orbax; not committed, carried from one GPU
+call to the next), stops a run at the last chunk end that fits (saving a checkpoint there), and
+the next ``run`` resumes it with the same result as an uninterrupted run. A finished run writes
+``results/paper/<env>/<run>.json`` (committed, small): the config, the budget spent, card and
+versions, GPU seconds over all its calls, per-seed per-iteration metrics, the final archives'
+rewards, behaviours and task scores, the best policy of each seed (parameters and observation
+statistics, float32 in base64), and for EDO-CS the archive's behaviours at every chunk end.
+``results/paper/progress.json`` keeps what each partial run has spent.
+"""
+
+from __future__ import annotations
+
+import argparse
+import base64
+import dataclasses
+import json
+import os
+import platform
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from sweep import PAPER_SEEDS, comparable, parse_overrides, scalar_metrics  # noqa: E402
+
+from edocs_jax.checkpoint import CheckpointError  # noqa: E402
+from edocs_jax.config import Config  # noqa: E402
+from edocs_jax.presets import tasks  # noqa: E402
+from edocs_jax.selection import ALGORITHMS, num_iterations  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1] / "results" / "paper"
+FIGURE_2 = ("edocs", "qd_rl", "vanilla_es", "nsr_es", "dvd_es", "cvt_es", "me_es")  # EDO-CS, QD-RL, Vanilla ES first
+CHUNKS_PER_RUN = 30  # checkpoints per run: a stop loses no work, a chunk is short enough to fit a call's end
+START_MARGIN_S = 150.0  # a run is not started with less left: compiling alone takes about a minute
+SAVE_MARGIN_S = 15.0  # time kept free after the last chunk, for its checkpoint and the hand-back
+
+
+@dataclasses.dataclass(frozen=True)
+class Entry:
+    """One run of the plan: an algorithm on a task, its seeds vmapped together."""
+
+    env: str
+    algo: str
+    variant: tuple[tuple[str, Any], ...] = ()  # Config fields beyond the paper's (Table 5's fixed λ)
+    figure: str = ""
+    fraction: float = 1.0  # of the paper's budget; stated in every table that uses the run
+
+    @property
+    def label(self) -> str:
+        return self.algo + "".join(f"_{k}{v}" for k, v in self.variant)
+
+    @property
+    def key(self) -> str:
+        return f"{self.env}/{self.label}"
+
+
+PLAN: tuple[Entry, ...] = (
+    *(Entry("antwall", algo, figure="Figure 2") for algo in FIGURE_2),
+    Entry("antwall", "edocs", (("fixed_lambda", 0.0),), figure="Table 5"),
+    Entry("antwall", "edocs", (("fixed_lambda", 0.5),), figure="Table 5"),
+    *(Entry(env, algo, figure="Table 2") for env in ("halfcheetah_fwdbwd", "ant_fwdbwd") for algo in FIGURE_2),
+    *(
+        Entry(env, algo, figure="Figure 3")
+        for env in ("hopper", "walker2d", "ant", "humanoid")
+        for algo in FIGURE_2
+        if algo != "me_es"  # §4.3: ME-ES needs a grid of the behaviour space, which actions do not give
+    ),
+)
+
+
+def config_of(entry: Entry, root: Path = ROOT, overrides: dict[str, Any] | None = None) -> Config:
+    """The entry's config: the paper's (Tables 3-4) at its budget fraction, checkpointing every
+    chunk; ``overrides`` (tests, smoke runs) replace fields, and a task without a preset gets
+    ``Config``'s defaults."""
+    fields = {"algo": entry.algo, "quiet": True, **dict(entry.variant), **(overrides or {})}
+    config = Config.paper(entry.env, **fields) if entry.env in tasks() else Config(env=entry.env, **fields)
+    algorithm = ALGORITHMS[entry.algo]
+    if entry.fraction != 1.0:
+        step = config.generations_per_iteration * config.num_selected
+        config = config.replace(num_generations=max(step, round(config.num_generations * entry.fraction / step) * step))
+    iterations = num_iterations(algorithm, config)
+    chunk = max(1, iterations // CHUNKS_PER_RUN)
+    return config.replace(
+        log_every=chunk,
+        checkpoint_dir=str(checkpoint_dir(entry, root)),
+        checkpoint_every=chunk,
+        checkpoint_keep=1,
+    )
+
+
+def result_path(entry: Entry, root: Path = ROOT) -> Path:
+    return root / entry.env / f"{entry.label}.json"
+
+
+def checkpoint_dir(entry: Entry, root: Path = ROOT) -> Path:
+    return root / "checkpoints" / entry.env / entry.label
+
+
+def read_json(path: Path, default: Any = None) -> Any:
+    return json.loads(path.read_text()) if path.exists() else default
+
+
+def write_json(path: Path, data: Any) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(json.dumps(data, allow_nan=True))
+    os.replace(tmp, path)
+
+
+# -- status ------------------------------------------------------------------------------
+
+
+def state_of(entry: Entry, root: Path = ROOT) -> tuple[str, dict[str, Any]]:
+    """("done" | "partial" | "missing", what is known of the run)."""
+    result = read_json(result_path(entry, root))
+    if result is not None:
+        return "done", {"iterations": result["budget"]["iterations"], "gpu_s": result["gpu_s"]}
+    progress = read_json(root / "progress.json", {}).get(entry.key)
+    if progress is not None:
+        return "partial", progress
+    return "missing", {}
+
+
+def status(root: Path = ROOT, only: tuple[str, ...] = (), plan: tuple[Entry, ...] = PLAN,
+           overrides: dict[str, Any] | None = None) -> str:
+    """A markdown table: every entry of the plan, done, partial or missing, with its iterations and GPU minutes."""
+    lines = ["| run | for | state | iterations | GPU min |", "|---|---|---|---|---|"]
+    for entry in selected(only, plan):
+        state, known = state_of(entry, root)
+        done = known.get("iterations_done", known.get("iterations", 0))
+        total = known.get("iterations", num_iterations(ALGORITHMS[entry.algo], config_of(entry, root, overrides)))
+        gpu = f"{known['gpu_s'] / 60:.1f}" if "gpu_s" in known else ""
+        done = done if state != "missing" else 0
+        lines.append(f"| {entry.key} | {entry.figure} | {state} | {done} / {total} | {gpu} |")
+    return "\n".join(lines)
+
+
+def selected(only: tuple[str, ...], plan: tuple[Entry, ...] = PLAN) -> list[Entry]:
+    """The plan's entries whose env, label, key or figure is in ``only`` (all when empty)."""
+    return [e for e in plan if not only or {e.env, e.label, e.key, e.figure} & set(only)]
+
+
+# -- run ---------------------------------------------------------------------------------
+
+
+def run(
+    budget_s: float,
+    only: tuple[str, ...] = (),
+    seeds: tuple[int, ...] = PAPER_SEEDS,
+    root: Path = ROOT,
+    plan: tuple[Entry, ...] = PLAN,
+    overrides: dict[str, Any] | None = None,
+    start_margin_s: float = START_MARGIN_S,
+) -> None:
+    """Runs the plan's unfinished entries in order until ``budget_s`` seconds have passed."""
+    deadline = time.monotonic() + budget_s
+    for entry in selected(only, plan):
+        if state_of(entry, root)[0] == "done":
+            continue
+        left = deadline - time.monotonic()
+        if left < start_margin_s:
+            print(f"{left:.0f} s left: not starting {entry.key}", flush=True)
+            return
+        if not run_entry(entry, deadline, seeds, root, overrides):
+            return
+
+
+def run_entry(
+    entry: Entry, deadline: float, seeds: tuple[int, ...], root: Path, overrides: dict[str, Any] | None = None
+) -> bool:
+    """Runs (or resumes) one entry until it finishes or the deadline nears; True if it finished."""
+    from edocs_jax.multi import train_seeds
+
+    config = config_of(entry, root, overrides)
+    ckpt = Path(config.checkpoint_dir)
+    snapshots_path = ckpt / "snapshots.json"
+    snapshots = read_json(snapshots_path, []) if entry.algo == "edocs" else None
+    started = time.monotonic()
+    chunk_started = [started]
+    chunk_s = [0.0]
+
+    def on_chunk(done: int, state: Any) -> bool:
+        now = time.monotonic()
+        chunk_s[0] = now - chunk_started[0]
+        chunk_started[0] = now
+        if snapshots is not None:
+            archive = state.archive
+            valid = np.asarray(archive.valid).tolist()
+            snapshots.append({"iteration": done, "descriptors": rounded(archive.descriptors), "valid": valid})
+            write_json(snapshots_path, snapshots)
+        print(f"  {entry.key}: {done} iterations, {chunk_s[0]:.1f} s the last chunk", flush=True)
+        return deadline - now < 1.3 * chunk_s[0] + SAVE_MARGIN_S
+
+    print(f"{entry.key}: {num_iterations(ALGORITHMS[entry.algo], config)} iterations × {len(seeds)} seeds", flush=True)
+    try:
+        result = train_seeds(config, seeds, resume="auto", on_chunk=on_chunk)
+    except CheckpointError as error:
+        print(f"  checkpoint of {entry.key} not resumed, starting afresh: {str(error).splitlines()[0]}", flush=True)
+        shutil.rmtree(ckpt, ignore_errors=True)
+        snapshots = [] if snapshots is not None else None
+        result = train_seeds(config, seeds, resume=False, on_chunk=on_chunk)
+    if snapshots is not None and result.resumed_from is not None:
+        snapshots[:] = sorted({s["iteration"]: s for s in snapshots}.values(), key=lambda s: s["iteration"])
+    spent = time.monotonic() - started
+    progress = read_json(root / "progress.json", {})
+    known = progress.get(entry.key, {"gpu_s": 0.0, "calls": 0})
+    known.update(
+        gpu_s=known["gpu_s"] + spent,
+        calls=known["calls"] + 1,
+        iterations_done=int(result.state.iteration[0]),
+        iterations=num_iterations(ALGORITHMS[entry.algo], config),
+        device=device_name(),
+    )
+    if not result.finished:
+        progress[entry.key] = known
+        write_json(root / "progress.json", progress)
+        print(f"  {entry.key}: stopped at {known['iterations_done']} iterations, checkpoint kept", flush=True)
+        return False
+    write_json(result_path(entry, root), record(entry, config, result, known, snapshots))
+    progress.pop(entry.key, None)
+    write_json(root / "progress.json", progress)
+    shutil.rmtree(ckpt, ignore_errors=True)
+    print(f"  {entry.key}: finished in {known['gpu_s'] / 60:.1f} GPU min over {known['calls']} call(s)", flush=True)
+    return True
+
+
+def rounded(x: Any, digits: int = 6) -> Any:
+    """A nested list of ``x`` with floats to ``digits`` significant digits (small JSON)."""
+    array = np.asarray(x, np.float64)
+    return np.vectorize(lambda v: float(f"{v:.{digits}g}"), otypes=[float])(array).tolist() if array.size else []
+
+
+def device_name() -> str:
+    import jax
+
+    device = jax.devices()[0]
+    return f"{device.platform}: {device.device_kind}"
+
+
+def versions() -> dict[str, str]:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version()}
+    for name in ("jax", "jaxlib", "brax", "mujoco", "mujoco-mjx", "warp-lang"):
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            pass
+    return out
+
+
+def best_policies(result: Any) -> list[dict[str, Any]]:
+    """Each seed's best archived policy: parameters and observation statistics (float32, base64)."""
+    out = []
+    archive, stats = result.archive, result.state.obs_stats
+
+    def b64(x: Any) -> str:
+        return base64.b64encode(np.asarray(x, np.float32).tobytes()).decode()
+
+    for i, seed in enumerate(result.seeds):
+        rewards = np.where(archive.valid[i], archive.rewards[i], -np.inf)
+        best = int(np.argmax(rewards))
+        out.append(
+            {
+                "seed": seed,
+                "slot": best,
+                "reward": float(rewards[best]),
+                "params": b64(archive.params[i, best]),
+                "obs_count": float(np.asarray(stats.count[i])),
+                "obs_mean": b64(stats.mean[i]),
+                "obs_sq_dev": b64(stats.sq_dev[i]),
+            }
+        )
+    return out
+
+
+def record(entry: Entry, config: Config, result: Any, known: dict[str, Any], snapshots: list | None) -> dict:
+    import envs
+
+    spec = envs.task_spec(envs.make(entry.env))
+    per_seed = [scalar_metrics({k: v[i] for k, v in result.metrics.items()}) for i in range(len(result.seeds))]
+    archive = result.archive
+    return {
+        "env": entry.env,
+        "algo": entry.algo,
+        "label": entry.label,
+        "figure": entry.figure,
+        "variant": dict(entry.variant),
+        "seeds": list(result.seeds),
+        "budget": {
+            "fraction": entry.fraction,
+            "num_generations": config.num_generations,
+            "total_generations": config.total_generations,
+            "iterations": known["iterations"],
+            "env_steps_per_seed": [float(m["env_steps"][-1]) for m in per_seed],
+        },
+        "config": comparable(config),
+        "device": known["device"],
+        "versions": versions(),
+        "gpu_s": known["gpu_s"],
+        "calls": known["calls"],
+        "date": time.strftime("%Y-%m-%d"),
+        "metrics": {k: [rounded(m[k]) for m in per_seed] for k in per_seed[0]},
+        "archive": {
+            "rewards": rounded(archive.rewards),
+            "descriptors": rounded(archive.descriptors),
+            "valid": np.asarray(archive.valid).tolist(),
+            "extras": rounded(archive.extras),
+            "extra_names": [m.name for m in spec.eval_metrics],
+        },
+        "best_policies": best_policies(result),
+        "snapshots": snapshots,
+    }
+
+
+# -- report ------------------------------------------------------------------------------
+
+
+def finished(root: Path = ROOT, plan: tuple[Entry, ...] = PLAN) -> dict[str, dict[str, Any]]:
+    """The finished runs' records by entry key."""
+    return {e.key: r for e in plan if (r := read_json(result_path(e, root))) is not None}
+
+
+def final(record: dict[str, Any], metric: str) -> np.ndarray:
+    return np.asarray([seed[-1] for seed in record["metrics"][metric]], np.float64)
+
+
+def cell(values: np.ndarray) -> str:
+    return f"{np.mean(values):.4g} ± {np.std(values):.2g}"
+
+
+def budget_cell(record: dict[str, Any]) -> str:
+    b = record["budget"]
+    steps = np.mean(b["env_steps_per_seed"]) / 1e6
+    return f"{b['total_generations']} gen. ({b['fraction']:.0%}), {steps:.0f}M steps/seed"
+
+
+def antwall_table(records: dict[str, dict[str, Any]]) -> str:
+    lines = [
+        "| algorithm | best reward | seeds past the wall | best final distance to goal | budget | GPU min |",
+        "|---|---|---|---|---|---|",
+    ]
+    for algo in FIGURE_2:
+        r = records.get(f"antwall/{algo}")
+        if r is None:
+            lines.append(f"| {algo} | owed | | | | |")
+            continue
+        past = final(r, "best_past_wall") > 0.5
+        lines.append(
+            f"| {algo} | {cell(final(r, 'best_reward'))} | {int(past.sum())} / {past.size} | "
+            f"{cell(final(r, 'best_goal_distance'))} | {budget_cell(r)} | {r['gpu_s'] / 60:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def table5(records: dict[str, dict[str, Any]]) -> str:
+    lines = ["| λ | best reward | seeds past the wall | budget |", "|---|---|---|---|"]
+    for label, name in (("edocs_fixed_lambda0.0", "0"), ("edocs_fixed_lambda0.5", "0.5"), ("edocs", "bandit {0, 0.5}")):
+        r = records.get(f"antwall/{label}")
+        if r is None:
+            lines.append(f"| {name} | owed | | |")
+            continue
+        past = final(r, "best_past_wall") > 0.5
+        best = cell(final(r, "best_reward"))
+        lines.append(f"| {name} | {best} | {int(past.sum())} / {past.size} | {budget_cell(r)} |")
+    return "\n".join(lines)
+
+
+def per_task_table(records: dict[str, dict[str, Any]], envs_metrics: list[tuple[str, str]], algos: tuple) -> str:
+    lines = ["| task | " + " | ".join(algos) + " |", "|---|" + "---|" * len(algos)]
+    for env, metric in envs_metrics:
+        cells = []
+        for algo in algos:
+            r = records.get(f"{env}/{algo}")
+            cells.append(cell(final(r, metric)) if r is not None and metric in r["metrics"] else "owed")
+        lines.append(f"| {env} {metric} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def learning_curves(records: dict[str, dict[str, Any]], env: str, metric: str, path: Path) -> bool:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = [r for key, r in records.items() if key.startswith(f"{env}/") and metric in r["metrics"]]
+    if not runs:
+        return False
+    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    for r in runs:
+        steps = [np.asarray(s) for s in r["metrics"]["env_steps"]]
+        values = [np.asarray(v) for v in r["metrics"][metric]]
+        grid = np.linspace(max(s[0] for s in steps), min(s[-1] for s in steps), 200)
+        ys = np.stack([np.interp(grid, s, v) for s, v in zip(steps, values)])
+        (line,) = ax.plot(grid, ys.mean(0), label=r["label"])
+        ax.fill_between(grid, ys.mean(0) - ys.std(0), ys.mean(0) + ys.std(0), color=line.get_color(), alpha=0.2)
+    ax.set_xlabel("env steps per seed")
+    ax.set_ylabel(metric)
+    ax.set_title(f"{env}: {metric}, mean ± std over {len(runs[0]['seeds'])} seeds")
+    ax.legend(fontsize="small")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+def figure4(record: dict[str, Any], path: Path, seed_index: int = 0) -> bool:
+    """The archive's behaviours at four points of one EDO-CS run, coloured by K-means cluster (§3.2)."""
+    import jax
+    import jax.numpy as jnp
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    import envs
+    from edocs_jax import kmeans
+
+    snapshots = record.get("snapshots") or []
+    if len(snapshots) < 4:
+        return False
+    picks = [snapshots[i] for i in np.linspace(0, len(snapshots) - 1, 4).round().astype(int)]
+    env = envs.make(record["env"])
+    k = record["config"]["num_selected"]
+    fig, axes = plt.subplots(1, 4, figsize=(16, 4.4))
+    for ax, snap in zip(axes, picks):
+        points = np.asarray(snap["descriptors"], np.float32)[seed_index]
+        valid = np.asarray(snap["valid"], bool)[seed_index]
+        _, labels = kmeans.kmeans(jax.random.key(0), jnp.asarray(points), k, mask=jnp.asarray(valid))
+        labels = np.asarray(labels)
+        env.draw(ax)
+        ax.scatter(points[valid, 0], points[valid, 1], c=labels[valid], cmap="tab10", vmin=0, vmax=9, s=30,
+                   edgecolors="k", linewidths=0.4)
+        ax.set_title(f"iteration {snap['iteration']}")
+    fig.suptitle(f"EDO-CS on {record['env']}, seed {record['seeds'][seed_index]}: archive behaviours by cluster")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return True
+
+
+def report(root: Path = ROOT) -> str:
+    """``results/paper/summary.md`` and the figures under ``results/paper/figures/``, from the finished runs."""
+    records = finished(root)
+    figures = root / "figures"
+    parts = ["# Paper runs: summary (generated by `python experiments/paper.py report`)", "", "## Status", "",
+             status(root), "", "## AntWall (Figure 2)", "", antwall_table(records), ""]
+    if learning_curves(records, "antwall", "best_reward", figures / "antwall_best_reward.png"):
+        parts += ["![AntWall best reward](figures/antwall_best_reward.png)", ""]
+    if "antwall/edocs" in records and figure4(records["antwall/edocs"], figures / "antwall_figure4.png"):
+        parts += ["## Figure 4", "", "![Figure 4](figures/antwall_figure4.png)", ""]
+    parts += ["## Table 5 (AntWall)", "", table5(records), ""]
+    parts += ["## Table 2", "", per_task_table(
+        records, [(e, m) for e in ("halfcheetah_fwdbwd", "ant_fwdbwd") for m in ("best_fwd", "best_bwd")], FIGURE_2
+    ), ""]
+    parts += ["## Figure 3 (final best reward)", "", per_task_table(
+        records, [(e, "best_reward") for e in ("hopper", "walker2d", "ant", "humanoid")],
+        tuple(a for a in FIGURE_2 if a != "me_es"),
+    ), ""]
+    text = "\n".join(parts)
+    (root / "summary.md").parent.mkdir(parents=True, exist_ok=True)
+    (root / "summary.md").write_text(text)
+    return text
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python experiments/paper.py", description=__doc__.splitlines()[0])
+    parser.add_argument("command", choices=("status", "run", "report"))
+    parser.add_argument("--budget-s", type=float, default=540.0, help="wall-clock seconds for `run` (default 540)")
+    parser.add_argument("--only", nargs="*", default=(), help="envs, run labels, env/label keys or figures to keep")
+    parser.add_argument("--seeds", type=int, nargs="*", default=PAPER_SEEDS, help="seeds (default: 2016-2021)")
+    parser.add_argument("--root", type=Path, default=ROOT, help="results folder (default results/paper)")
+    parser.add_argument("--set", nargs="*", default=(), metavar="FIELD=VALUE",
+                        help="Config fields over the paper's (smoke runs; use another --root)")
+    args = parser.parse_args(argv)
+    only = tuple(args.only)
+    overrides = parse_overrides(tuple(args.set))
+    if args.command == "status":
+        print(status(args.root, only, overrides=overrides))
+    elif args.command == "run":
+        run(args.budget_s, only, tuple(args.seeds), args.root, overrides=overrides)
+        print(status(args.root, only, overrides=overrides))
+    else:
+        print(report(args.root))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,70 @@
+"""experiments/paper.py on tiny runs: a run stopped at a chunk end resumes to the result of
+an uninterrupted one; status reports done, partial and missing; records hold what the
+reproduction needs."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import envs
+
+_path = Path(__file__).parents[1] / "experiments" / "paper.py"
+_spec = importlib.util.spec_from_file_location("paper", _path)
+paper = importlib.util.module_from_spec(_spec)
+sys.modules["paper"] = paper  # dataclasses look their module up there
+_spec.loader.exec_module(paper)
+
+TINY = dict(num_generations=24, generations_per_iteration=2, num_selected=2, archive_size=6, novelty_k=2,
+            num_pairs=3, episode_length=10, hidden_sizes=(4,), kmeans_steps=3, kmeans_restarts=1)
+PLAN = (paper.Entry("point_maze", "edocs", figure="test"), paper.Entry("point_maze", "vanilla_es", figure="test"))
+SEEDS = (3, 4)
+
+
+def test_a_stopped_run_resumes_to_the_uninterrupted_result(tmp_path):
+    whole, pieces = tmp_path / "whole", tmp_path / "pieces"
+    entry = PLAN[0]
+    assert paper.run_entry(entry, time.monotonic() + 3600, SEEDS, whole, TINY)
+    # A deadline already passed stops the run after its first chunk, checkpoint kept.
+    assert not paper.run_entry(entry, time.monotonic(), SEEDS, pieces, TINY)
+    state, known = paper.state_of(entry, pieces)
+    assert state == "partial" and 0 < known["iterations_done"] < known["iterations"] == 6
+    assert (paper.checkpoint_dir(entry, pieces)).exists()
+    table = paper.status(pieces, plan=PLAN, overrides=TINY)
+    assert f"| point_maze/edocs | test | partial | {known['iterations_done']} / 6 |" in table
+    assert "| point_maze/vanilla_es | test | missing | 0 / 12 |" in table
+    assert paper.run_entry(entry, time.monotonic() + 3600, SEEDS, pieces, TINY)
+    a, b = (json.loads(paper.result_path(entry, root).read_text()) for root in (whole, pieces))
+    assert a["metrics"] == b["metrics"] and a["archive"] == b["archive"]
+    assert [s["iteration"] for s in b["snapshots"]] == [s["iteration"] for s in a["snapshots"]]
+    assert b["calls"] == 2 and a["calls"] == 1 and not paper.checkpoint_dir(entry, pieces).exists()
+    assert paper.state_of(entry, pieces)[0] == "done"
+    assert json.loads((pieces / "progress.json").read_text()) == {}
+
+
+def test_a_record_holds_the_budget_archive_and_best_policies(tmp_path):
+    paper.run(3600, seeds=SEEDS, root=tmp_path, plan=PLAN, overrides=TINY, start_margin_s=0)
+    records = paper.finished(tmp_path, PLAN)
+    assert set(records) == {"point_maze/edocs", "point_maze/vanilla_es"}
+    edocs, vanilla = records["point_maze/edocs"], records["point_maze/vanilla_es"]
+    # Sample-fair (§4): the same generations in all, K = 2 parents for EDO-CS, one for Vanilla ES.
+    assert edocs["budget"]["total_generations"] == vanilla["budget"]["total_generations"] == 24
+    assert (edocs["budget"]["iterations"], vanilla["budget"]["iterations"]) == (6, 12)
+    assert len(edocs["metrics"]["best_reward"]) == 2 and len(edocs["metrics"]["best_reward"][0]) == 6
+    rewards = np.asarray(edocs["archive"]["rewards"], float)
+    valid = np.asarray(edocs["archive"]["valid"], bool)
+    for seed_index, best in enumerate(edocs["best_policies"]):
+        assert best["reward"] == pytest.approx(rewards[seed_index][valid[seed_index]].max(), rel=1e-5)
+        params = np.frombuffer(paper.base64.b64decode(best["params"]), np.float32)
+        assert params.size > 0 and np.all(np.isfinite(params))
+    assert np.asarray(edocs["archive"]["descriptors"]).shape == (2, 6, 2)
+    names = [m.name for m in envs.task_spec(envs.make("point_maze")).eval_metrics]
+    assert edocs["archive"]["extra_names"] == names
+    assert np.asarray(edocs["archive"]["extras"]).shape == (2, 6, len(names))
+    assert vanilla["snapshots"] is None and len(edocs["snapshots"]) == 6  # one a chunk of one iteration
