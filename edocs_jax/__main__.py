@@ -34,13 +34,11 @@ class Main:
 
 def main(argv: list[str] | None = None) -> Path:
     args = tyro.cli(Main, args=argv)
-    import envs
     from edocs_jax import report
-    from edocs_jax.train import train
+    from edocs_jax.train import make_env, train
 
     config = args.config
-    envs.check_name(config.env)
-    env = envs.make(config.env)
+    env = make_env(config)
     out = args.results_dir / f"{config.env}_{config.algo}_seed{config.seed}"
     resume = "auto" if args.auto_resume else args.resume
     if resume and config.checkpoint_dir is None:

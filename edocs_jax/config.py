@@ -17,7 +17,7 @@ import math
 import os
 from typing import Any
 
-from envs.base import BEHAVIORS
+from envs.base import BEHAVIORS, PHYSICS_BACKENDS
 
 SHAPINGS = ("centered_ranks", "none")
 BUDGETS = ("run", "slot")
@@ -113,6 +113,13 @@ class Config:
     """Table 5's ablation: every selected policy uses this λ in [0, 1] instead of the
     bandit's draw; None: the bandit. Only for algorithms whose λ comes from a bandit (EDO-CS's
     UCB, EDO-DOS's, DvD-ES's Thompson sampling)."""
+
+    # -- the physics --
+    backend: str | None = None
+    """Physics of the MJX tasks (``envs.PHYSICS_BACKENDS``): "mjx" (MJX-JAX), "mjx_warp"
+    (MJX's Warp implementation: NVIDIA GPUs, ``pip install "edocs-jax[warp]"``; ``envs.warp``),
+    or Brax's "generalized", "positional", "spring"; None: ``envs.default_backend()``. The
+    tiny point-mass tasks have no physics engine and take None only."""
 
     # -- the policy and its episodes --
     hidden_sizes: tuple[int, ...] = (32, 32)
@@ -291,6 +298,12 @@ def validate(config: Config) -> None:
         "behavior",
         config.behavior,
         f"must be None or one of {BEHAVIORS}",
+    )
+    _require(
+        config.backend is None or config.backend in PHYSICS_BACKENDS,
+        "backend",
+        config.backend,
+        f"must be None (the default physics) or one of {PHYSICS_BACKENDS}",
     )
     _validate_ablations(config, ALGORITHMS)
     _validate_running(config)

@@ -124,7 +124,7 @@ def train_seeds(
     started = time.perf_counter()
     iterations = num_iterations(get(config.algo), config)
     config = config.replace(seed=seeds[0], log_every=chunk_length(iterations, config.log_every))
-    ctx, algorithm = build(config, env)
+    ctx, algorithm = build(config, env, num_seeds=len(seeds))
     # Exactly the keys train() makes from each seed.
     keys = jax.random.wrap_key_data(jnp.stack([jax.random.key_data(jax.random.key(s)) for s in seeds]))
     warm_fn = jax.jit(jax.vmap(lambda key: warm_up(ctx, algorithm, key)))

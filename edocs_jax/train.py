@@ -81,24 +81,45 @@ def resolve(config: Config, env: Any) -> Config:
     )
 
 
-def build(config: Config, env: Any = None) -> tuple[Context, selection.Algorithm]:
+def make_env(config: Config, num_seeds: int = 1) -> Any:
+    """``config.env`` on ``config.backend``'s physics. MJX-Warp's contact pool is sized for
+    the largest batch the run steps at once: every seed's perturbation rollouts, evaluation
+    or warm-up episodes (``envs.warp``)."""
+    envs.check_name(config.env)
+    if config.env not in envs.PHYSICS_TASKS:
+        if config.backend is not None:
+            raise ValueError(
+                f"Config.backend = {config.backend!r} is invalid for {config.env!r}: a pure-jnp task has no "
+                "physics engine (backend must be None)"
+            )
+        return envs.make(config.env)
+    backend = config.backend or envs.default_backend()
+    if backend != envs.WARP_BACKEND:
+        return envs.make(config.env, backend=backend)
+    num_parents = selection.get(config.algo).num_parents(config)
+    episodes = config.eval_episodes * max(num_parents, config.archive_size)
+    max_worlds = num_seeds * max(num_parents * 2 * config.num_pairs, episodes)
+    return envs.make(config.env, backend=backend, max_worlds=max_worlds)
+
+
+def build(config: Config, env: Any = None, num_seeds: int = 1) -> tuple[Context, selection.Algorithm]:
     """The static context of a run and its algorithm; validates the env against the contract.
 
     Joins a multi-host run first when the environment asks for one, and makes the device
-    mesh of ``config.devices`` (:mod:`edocs_jax.sharding`).
+    mesh of ``config.devices`` (:mod:`edocs_jax.sharding`). ``num_seeds``: how many seeds
+    run vmapped together (``edocs_jax.multi``), for the physics' batch capacity.
     """
     sharding_lib.initialize_distributed()  # before anything touches a device
+    algorithm = selection.get(config.algo)
+    num_parents = algorithm.num_parents(config)
     if env is None:
-        envs.check_name(config.env)
-        env = envs.make(config.env)
+        env = make_env(config, num_seeds)
     obs_size, action_size, descriptor_size = envs.check_contract(env)
     config = resolve(config, env)
     spec = envs.task_spec(env)
     policy = make_policy(obs_size, action_size, config.hidden_sizes, config.normalize_observations)
     if config.behavior == "action":
         descriptor_size = config.behavior_states * action_size
-    algorithm = selection.get(config.algo)
-    num_parents = algorithm.num_parents(config)
     ctx = Context(
         config=config,
         env=env,

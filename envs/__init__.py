@@ -12,7 +12,16 @@ import importlib
 from collections.abc import Callable
 from typing import Any
 
-from envs.base import BEHAVIORS, CONTRACT, EpisodeMetric, TaskSpec, check_contract, task_spec
+from envs.base import (
+    BEHAVIORS,
+    CONTRACT,
+    PHYSICS_BACKENDS,
+    WARP_BACKEND,
+    EpisodeMetric,
+    TaskSpec,
+    check_contract,
+    task_spec,
+)
 
 # name -> "module:factory"; the factory takes the options of make() as keywords.
 _REGISTRY: dict[str, str] = {
@@ -50,9 +59,30 @@ def check_name(name: str) -> None:
         raise ValueError(f"unknown env {name!r}; known envs: {', '.join(names())}")
 
 
+# The tasks simulated by a physics engine, which take ``backend=`` (the point masses do not).
+PHYSICS_TASKS = frozenset(name for name, factory in _REGISTRY.items() if not factory.startswith("envs.point:"))
+
+
+def default_backend() -> str:
+    """The physics the MJX tasks get when none is named: MJX-JAX ("mjx")."""
+    return "mjx"
+
+
 def make(name: str, **options: Any) -> Any:
-    """Builds the env registered as ``name`` with the given options."""
+    """Builds the env registered as ``name`` with the given options.
+
+    ``backend="mjx_warp"`` builds the MJX task and steps it on MJX's Warp implementation
+    (:mod:`envs.warp`); it takes ``max_worlds``, the largest batch stepped at once (default
+    1 024), and ``allow_cpu`` (tests).
+    """
     check_name(name)
+    if options.get("backend") == WARP_BACKEND:
+        from envs import warp
+
+        max_worlds = options.pop("max_worlds", 1024)
+        allow_cpu = options.pop("allow_cpu", False)
+        warp.check_warp(allow_cpu)  # before the MJX model is built: the error comes at once
+        return warp.use_warp(make(name, **{**options, "backend": "mjx"}), max_worlds, allow_cpu)
     factory = _REGISTRY[name]
     if isinstance(factory, str):
         module_name, attribute = factory.split(":")
@@ -63,10 +93,14 @@ def make(name: str, **options: Any) -> Any:
 __all__ = [
     "BEHAVIORS",
     "CONTRACT",
+    "PHYSICS_BACKENDS",
+    "PHYSICS_TASKS",
+    "WARP_BACKEND",
     "EpisodeMetric",
     "TaskSpec",
     "check_contract",
     "check_name",
+    "default_backend",
     "make",
     "names",
     "register",

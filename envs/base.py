@@ -29,6 +29,10 @@ from typing import Any, Literal
 import jax
 
 BEHAVIORS = ("final_state", "action")
+# The physics the MJX tasks can be stepped on: MJX-JAX, MJX's Warp implementation
+# (``envs.warp``), and Brax's own pipelines.
+WARP_BACKEND = "mjx_warp"
+PHYSICS_BACKENDS = ("mjx", WARP_BACKEND, "generalized", "positional", "spring")
 
 
 @dataclasses.dataclass(frozen=True)

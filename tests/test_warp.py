@@ -1,0 +1,96 @@
+"""The MJX-Warp backend (envs.warp): how it is chosen, sized and refused, on the CPU.
+
+The Warp rollout itself is measured on the GPU (experiments/bench_warp.py, whose agreement
+figures are in BENCHMARKS.md); the slow test here checks it against MJX-JAX on the CPU,
+where MuJoCo-Warp also runs, when warp-lang is installed."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+
+import edocs_jax
+import envs
+from edocs_jax import Config
+from edocs_jax.train import make_env
+from envs import warp
+
+
+def test_missing_warp_lang_is_a_clear_error_naming_the_extra(monkeypatch):
+    monkeypatch.setattr(warp, "warp_installed", lambda: False)
+    with pytest.raises(RuntimeError, match=r'warp-lang.*pip install "edocs-jax\[warp\]"'):
+        envs.make("antwall", backend="mjx_warp")
+
+
+def test_no_cuda_device_is_a_clear_error_naming_the_alternative(monkeypatch):
+    monkeypatch.setattr(warp, "warp_installed", lambda: True)
+    monkeypatch.setattr(warp, "cuda_available", lambda: False)
+    with pytest.raises(RuntimeError, match="NVIDIA GPUs.*backend='mjx'"):
+        envs.make("hopper", backend="mjx_warp")
+
+
+def test_config_names_the_valid_backends_and_the_point_tasks_take_none():
+    with pytest.raises(ValueError, match="Config.backend = 'physx'.*mjx_warp"):
+        Config(backend="physx")
+    with pytest.raises(ValueError, match="Config.backend = 'mjx' is invalid for 'point_maze'"):
+        edocs_jax.train(Config(backend="mjx", quiet=True))
+    assert envs.default_backend() == "mjx"
+    assert "point_maze" not in envs.PHYSICS_TASKS and {"antwall", "humanoid", "ant_bwd"} <= envs.PHYSICS_TASKS
+
+
+@pytest.mark.parametrize(
+    "algo,seeds,worlds",
+    [("edocs", 1, 5 * 2 * 100), ("edocs", 6, 6 * 5 * 2 * 100), ("vanilla_es", 6, 6 * 2 * 100)],
+)
+def test_the_contact_pool_is_sized_for_the_largest_batch_of_the_run(monkeypatch, algo, seeds, worlds):
+    seen = {}
+    monkeypatch.setattr(envs, "make", lambda name, **options: seen.update(name=name, **options))
+    make_env(Config.paper("antwall", algo=algo, backend="mjx_warp"), num_seeds=seeds)
+    assert seen == {"name": "antwall", "backend": "mjx_warp", "max_worlds": worlds}
+    # The warm-up's l episodes when they outnumber a generation's rollouts.
+    make_env(Config.paper("antwall", algo="vanilla_es", backend="mjx_warp", archive_size=300), num_seeds=2)
+    assert seen["max_worlds"] == 2 * 300
+
+
+def test_the_solver_options_an_env_sets_reach_the_warp_model():
+    env = envs.make("antwall")  # Newton, 1 iteration, 4 line-search steps (Brax's Ant settings)
+    model = warp.solver_model(env.sys)
+    assert (model.opt.iterations, model.opt.ls_iterations) == (1, 4)
+    assert env.sys.mj_model.opt.iterations != 1  # Brax leaves the MjModel at the XML's values
+    contacts, rows = warp.capacity_per_world(model)
+    assert contacts >= 4 and rows >= 4 * contacts  # a pyramidal cone of condim 3: 4 rows a contact
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not warp.warp_installed(), reason="needs warp-lang (pip install -e '.[warp]')")
+def test_warp_and_jax_physics_agree_with_a_converged_solver_on_the_cpu():
+    """With the solver converged (50 Newton iterations), both implementations step the same
+    physics: the returns and final positions of random action sequences agree to float32
+    rounding (with the tasks' single iteration they part within steps; module docstring of
+    envs.warp)."""
+    batch, steps = 4, 5
+
+    def converged(env):
+        inner = warp.pipeline_env(env)
+        inner.sys = inner.sys.tree_replace({"opt.iterations": 50, "opt.ls_iterations": 20})
+        return env
+
+    jax_env = converged(envs.make("antwall"))
+    warp_env = warp.use_warp(converged(envs.make("antwall")), batch, allow_cpu=True)
+
+    def rollout(env, keys, actions):
+        def one(key, acts):
+            def step(state, action):
+                state = env.step(state, action)
+                return state, state.reward
+            final, rewards = jax.lax.scan(step, env.reset(key), acts)
+            return rewards.sum(), final.info["descriptor"]
+        return jax.vmap(one)(keys, actions)
+
+    keys = jax.random.split(jax.random.key(0), batch)
+    actions = jax.random.uniform(jax.random.key(1), (batch, steps, jax_env.action_size), minval=-1, maxval=1)
+    (r_jax, d_jax), (r_warp, d_warp) = (jax.jit(lambda k, a, e=e: rollout(e, k, a))(keys, actions)
+                                        for e in (jax_env, warp_env))
+    np.testing.assert_allclose(r_warp, r_jax, rtol=1e-3)
+    np.testing.assert_allclose(d_warp, d_jax, atol=1e-3)
