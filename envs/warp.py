@@ -139,9 +139,11 @@ class WarpPhysics:
 
 def pipeline_env(env: Any) -> Any:
     """The innermost Brax ``PipelineEnv`` under ``env``'s wrappers."""
-    while not hasattr(env, "_pipeline") and hasattr(env, "env"):
+    # Brax's wrappers forward attribute reads to the env they wrap, so walk down explicitly:
+    # setting the pipeline on a wrapper would leave the wrapped env stepping on MJX-JAX.
+    while not hasattr(type(env), "pipeline_init") and hasattr(env, "env"):
         env = env.env
-    if not hasattr(env, "_pipeline") or getattr(env, "backend", None) != "mjx":
+    if not hasattr(type(env), "pipeline_init") or getattr(env, "backend", None) != "mjx":
         raise ValueError(f"{type(env).__name__} is not a Brax MJX env: MJX-Warp replaces the MJX pipeline only")
     return env
 

@@ -94,3 +94,19 @@ def test_warp_and_jax_physics_agree_with_a_converged_solver_on_the_cpu():
                                         for e in (jax_env, warp_env))
     np.testing.assert_allclose(r_warp, r_jax, rtol=1e-3)
     np.testing.assert_allclose(d_warp, d_jax, atol=1e-3)
+
+
+def test_use_warp_swaps_the_physics_of_the_pipeline_env_under_the_task_wrappers(monkeypatch):
+    class Physics:
+        def __init__(self, sys, max_worlds, margin):
+            self.max_worlds = max_worlds
+
+    monkeypatch.setattr(warp, "check_warp", lambda allow_cpu=False: None)
+    monkeypatch.setattr(warp, "WarpPhysics", Physics)
+    env = envs.make("halfcheetah_fwdbwd")  # Task(Directional(Brax's HalfCheetah))
+    inner = warp.pipeline_env(env)
+    assert inner is not env and type(inner).__name__ == "Halfcheetah"
+    warp.use_warp(env, 7)
+    assert isinstance(inner._pipeline, Physics) and inner._pipeline.max_worlds == 7
+    assert "_pipeline" not in vars(env) and "_pipeline" not in vars(env.env)  # not shadowed on a wrapper
+    assert type(warp.pipeline_env(envs.make("antwall"))).__name__ == "AntWall"

@@ -1,0 +1,202 @@
+"""MJX-Warp against MJX-JAX, side by side on one card: agreement, rollout speed, EDO-CS iterations.
+
+    python experiments/bench_warp.py --out DIR [--budget-s 480] [--sections a,b] [--cpu-smoke]
+
+Sections, in the order they run (each skipped when the time budget would be passed; the
+JSON and a markdown table are rewritten after every row, so a run cut short still reports):
+
+- ``agreement``: 64 random policies (32×32 tanh MLP, fresh observation statistics) rolled
+  out once with each implementation from the same reset keys, ``rollout.run_episodes`` at
+  the task's episode length; the mean and worst relative difference of the returns and
+  the mean and worst distance between final behaviours. At the task's own solver settings
+  (one Newton iteration on the Ant and Humanoid: the two take different approximate steps,
+  so trajectories part) and, on AntWall, with the solver converged (50 iterations).
+- ``speed``: the bare rollout (policy in the loop, as ``bench.py``'s ceiling) at 5, 200,
+  1 000 and 6 000 envs on AntWall, and at 1 000 on HalfCheetah and Humanoid (episodes cut
+  to 200 steps there to fit the call): env steps/s of each and their ratio.
+- ``edocs``: whole EDO-CS iterations at ``Config.paper("antwall")`` on each implementation
+  (``bench.measure_training``), and their ratio to that implementation's ceiling.
+
+Needs warp-lang and an NVIDIA GPU (``--cpu-smoke`` runs tiny sizes on the CPU, Warp included).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+
+from bench import measure_rollout, measure_training, obs_size_of  # noqa: E402
+
+import envs  # noqa: E402
+from edocs_jax import Config  # noqa: E402
+from edocs_jax.policy import ObsStats, make_policy  # noqa: E402
+from edocs_jax.rollout import run_episodes  # noqa: E402
+from envs import warp  # noqa: E402
+
+SECTIONS = ("agreement", "speed", "edocs")
+FULL = dict(policies=64, batches=(200, 1000, 6000, 5), other_batch=1000, other_length=200, reps=3, seeds=1)
+SMOKE = dict(policies=4, batches=(4, 8), other_batch=4, other_length=5, reps=1, seeds=1)
+
+
+def make(task: str, impl: str, max_worlds: int, allow_cpu: bool, converged: bool = False) -> Any:
+    env = envs.make(task)
+    if converged:
+        inner = warp.pipeline_env(env)
+        inner.sys = inner.sys.tree_replace({"opt.iterations": 50, "opt.ls_iterations": 20})
+    return warp.use_warp(env, max_worlds, allow_cpu) if impl == "warp" else env
+
+
+def agreement(task: str, policies: int, length: int, allow_cpu: bool, converged: bool = False) -> dict[str, Any]:
+    """Returns and final behaviours of the same random policies on both implementations."""
+    out: dict[str, Any] = {"task": task, "policies": policies, "episode_length": length, "converged": converged}
+    results = {}
+    for impl in ("jax", "warp"):
+        env = make(task, impl, policies, allow_cpu, converged)
+        obs = obs_size_of(env)
+        policy = make_policy(obs, env.action_size, (32, 32), True)
+        params = jax.vmap(policy.init_flat)(jax.random.split(jax.random.key(1), policies))
+        keys = jax.random.split(jax.random.key(2), policies)
+        fn = jax.jit(lambda p, k, env=env, policy=policy: run_episodes(env, policy, p, ObsStats.create(obs), k, length))
+        start = time.perf_counter()
+        episodes = jax.block_until_ready(fn(params, keys))
+        out[f"{impl}_compile_and_run_s"] = time.perf_counter() - start
+        results[impl] = (np.asarray(episodes.returns, np.float64), np.asarray(episodes.descriptors, np.float64))
+    (rj, dj), (rw, dw) = results["jax"], results["warp"]
+    rel = np.abs(rw - rj) / np.maximum(np.abs(rj), 1e-6)
+    dist = np.linalg.norm(dw - dj, axis=-1)
+    out.update(
+        return_rel_diff_mean=float(np.mean(rel)),
+        return_rel_diff_worst=float(np.max(rel)),
+        return_correlation=float(np.corrcoef(rj, rw)[0, 1]) if policies > 2 else float("nan"),
+        mean_return_jax=float(np.mean(rj)),
+        mean_return_warp=float(np.mean(rw)),
+        behaviour_distance_mean=float(np.mean(dist)),
+        behaviour_distance_worst=float(np.max(dist)),
+    )
+    return out
+
+
+def speed(task: str, batch: int, length: int, reps: int, allow_cpu: bool) -> dict[str, Any]:
+    row: dict[str, Any] = {"task": task, "batch": batch, "episode_length": length}
+    for impl in ("jax", "warp"):
+        m = measure_rollout(make(task, impl, batch, allow_cpu), (32, 32), batch, length, reps)
+        row[impl] = {k: m[k] for k in ("compile_s", "seconds", "steps_per_s")}
+    row["warp_over_jax"] = row["warp"]["steps_per_s"] / row["jax"]["steps_per_s"]
+    return row
+
+
+def markdown(report: dict[str, Any]) -> str:
+    lines = [f"MJX-Warp vs MJX-JAX on {report['device']} ({report['date']}; {report['versions']})", ""]
+    if report.get("agreement"):
+        lines += ["| task | solver | policies | return rel. diff mean / worst | corr. | behaviour dist. mean / worst |",
+                  "|---|---|---|---|---|---|"]
+        for r in report["agreement"]:
+            if "error" in r:
+                lines.append(f"| error: {r['error'][:200]} | | | | | |")
+                continue
+            solver = "converged (50 it.)" if r["converged"] else "task's own"
+            lines.append(f"| {r['task']} | {solver} | {r['policies']} | {r['return_rel_diff_mean']:.3g} / "
+                         f"{r['return_rel_diff_worst']:.3g} | {r['return_correlation']:.3f} | "
+                         f"{r['behaviour_distance_mean']:.3g} / {r['behaviour_distance_worst']:.3g} |")
+        lines.append("")
+    if report.get("speed"):
+        lines += ["| task | envs | L | MJX-JAX steps/s | MJX-Warp steps/s | Warp / JAX | compile JAX / Warp (s) |",
+                  "|---|---|---|---|---|---|---|"]
+        for r in report["speed"]:
+            if "error" in r:
+                lines.append(f"| error: {r['error'][:200]} | | | | | | |")
+                continue
+            lines.append(f"| {r['task']} | {r['batch']} | {r['episode_length']} | {r['jax']['steps_per_s']:,.0f} | "
+                         f"{r['warp']['steps_per_s']:,.0f} | **{r['warp_over_jax']:.2f}×** | "
+                         f"{r['jax']['compile_s']:.1f} / {r['warp']['compile_s']:.1f} |")
+        lines.append("")
+    if report.get("edocs"):
+        lines += ["| implementation | EDO-CS env steps/s | s / iteration | to the first iteration (s) |",
+                  "|---|---|---|---|"]
+        for r in report["edocs"]:
+            if "error" in r:
+                lines.append(f"| | error: {r['error'][:200]} | | |")
+                continue
+            lines.append(f"| {r['impl']} | {r['steps_per_s']:,.0f} | {r['iteration_s']:.2f} | "
+                         f"{r['to_first_iteration_s']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    import argparse
+    from importlib.metadata import version
+
+    parser = argparse.ArgumentParser(prog="python experiments/bench_warp.py")
+    parser.add_argument("--out", type=Path, default=Path("bench_warp_out"))
+    parser.add_argument("--budget-s", type=float, default=480.0)
+    parser.add_argument("--sections", default=",".join(SECTIONS))
+    parser.add_argument("--cpu-smoke", action="store_true")
+    args = parser.parse_args(argv)
+    start = time.perf_counter()
+    left = lambda: args.budget_s - (time.perf_counter() - start)  # noqa: E731
+    sizes = SMOKE if args.cpu_smoke else FULL
+    wanted = args.sections.split(",")
+    device = jax.devices()[0]
+    report: dict[str, Any] = {
+        "device": f"{device.platform}: {device.device_kind}",
+        "date": time.strftime("%Y-%m-%d"),
+        "versions": {n: version(n) for n in ("jax", "brax", "mujoco-mjx", "warp-lang")},
+        "sizes": sizes,
+        "agreement": [],
+        "speed": [],
+        "edocs": [],
+    }
+    args.out.mkdir(parents=True, exist_ok=True)
+
+    def write() -> None:
+        (args.out / "bench_warp.json").write_text(json.dumps(report, indent=1, default=str))
+        (args.out / "bench_warp.md").write_text(markdown(report))
+
+    def attempt(section: str, need_s: float, fn: Any) -> None:
+        if section not in wanted or left() < need_s:
+            return
+        try:
+            row = fn()
+        except Exception as error:  # noqa: BLE001 - a failed row is reported, the rest still runs
+            row = {"error": f"{type(error).__name__}: {error}"[:800]}
+        report[section].append(row)
+        print(f"[{time.perf_counter() - start:6.1f}s] {section}: {json.dumps(row, default=str)[:400]}", flush=True)
+        write()
+
+    smoke = args.cpu_smoke
+    aw_length = 5 if smoke else 400
+    attempt("agreement", 60, lambda: agreement("antwall", sizes["policies"], aw_length, smoke))
+    for batch in sizes["batches"]:
+        attempt("speed", 50, lambda b=batch: speed("antwall", b, aw_length, sizes["reps"], smoke))
+    if not smoke:
+        for impl in ("jax", "warp"):
+            attempt("edocs", 150, lambda impl=impl: edocs_row(impl))
+    attempt("agreement", 60, lambda: agreement("antwall", sizes["policies"], aw_length, smoke, converged=True))
+    for task in ("halfcheetah_fwdbwd", "humanoid"):
+        attempt("speed", 60, lambda t=task: speed(t, sizes["other_batch"], sizes["other_length"], sizes["reps"], smoke))
+        attempt("agreement", 60, lambda t=task: agreement(t, sizes["policies"], sizes["other_length"], smoke))
+    report["total_s"] = time.perf_counter() - start
+    write()
+    print(markdown(report), flush=True)
+    return report
+
+
+def edocs_row(impl: str) -> dict[str, Any]:
+    """Whole EDO-CS iterations at the paper's AntWall settings on one implementation."""
+    config = Config.paper("antwall", backend="mjx_warp" if impl == "warp" else "mjx")
+    m = measure_training(config, 1, 2)
+    return {"impl": impl, **{k: v for k, v in m.items() if isinstance(v, (int, float, str))}}
+
+
+if __name__ == "__main__":
+    main()
