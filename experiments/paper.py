@@ -4,6 +4,7 @@
     python experiments/paper.py run --budget-s 540           # run the plan in order for 540 s, then stop
     python experiments/paper.py run --only antwall --budget-s 540
     python experiments/paper.py report                       # tables and figures from the finished runs
+    python experiments/paper.py pack                         # partial runs' checkpoints -> partial.tgz (commit it)
 
 The plan (``PLAN``), in the order it runs, with the six seeds of §4 (2016-2021) vmapped
 in one program per run (:func:`edocs_jax.multi.train_seeds`):
@@ -24,7 +25,10 @@ the next ``run`` resumes it with the same result as an uninterrupted run. A fini
 versions, GPU seconds over all its calls, per-seed per-iteration metrics, the final archives'
 rewards, behaviours and task scores, the best policy of each seed (parameters and observation
 statistics, float32 in base64), and for EDO-CS the archive's behaviours at every chunk end.
-``results/paper/progress.json`` keeps what each partial run has spent.
+A partial run's ``progress.json`` (GPU seconds and calls so far) sits beside its checkpoint;
+``pack`` puts the partial runs into ``results/paper/partial.tgz``, committed so that a later
+session, on a fresh checkout, resumes them (every command unpacks it when no checkpoints are
+present).
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ import os
 import platform
 import shutil
 import sys
+import tarfile
 import time
 from pathlib import Path
 from typing import Any
@@ -54,6 +59,7 @@ from edocs_jax.presets import tasks  # noqa: E402
 from edocs_jax.selection import ALGORITHMS, num_iterations  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1] / "results" / "paper"
+PARTIAL = "partial.tgz"  # the partial runs' checkpoints, committed between sessions
 FIGURE_2 = ("edocs", "qd_rl", "vanilla_es", "nsr_es", "dvd_es", "cvt_es", "me_es")  # EDO-CS, QD-RL, Vanilla ES first
 CHUNKS_PER_RUN = 30  # checkpoints per run: a stop loses no work, a chunk is short enough to fit a call's end
 START_MARGIN_S = 150.0  # a run is not started with less left: compiling alone takes about a minute
@@ -135,15 +141,42 @@ def write_json(path: Path, data: Any) -> None:
 # -- status ------------------------------------------------------------------------------
 
 
+def progress_path(entry: Entry, root: Path = ROOT) -> Path:
+    """What a partial run has spent, kept beside its checkpoint (they live and go together)."""
+    return checkpoint_dir(entry, root) / "progress.json"
+
+
 def state_of(entry: Entry, root: Path = ROOT) -> tuple[str, dict[str, Any]]:
     """("done" | "partial" | "missing", what is known of the run)."""
     result = read_json(result_path(entry, root))
     if result is not None:
         return "done", {"iterations": result["budget"]["iterations"], "gpu_s": result["gpu_s"]}
-    progress = read_json(root / "progress.json", {}).get(entry.key)
+    progress = read_json(progress_path(entry, root))
     if progress is not None:
         return "partial", progress
     return "missing", {}
+
+
+def unpack(root: Path = ROOT) -> None:
+    """Restores the committed partial runs (``partial.tgz``) when no checkpoints are here yet."""
+    archive = root / PARTIAL
+    if archive.exists() and not (root / "checkpoints").exists():
+        with tarfile.open(archive) as tar:
+            tar.extractall(root, filter="data")
+
+
+def pack(root: Path = ROOT) -> Path | None:
+    """Writes the partial runs' checkpoints to ``partial.tgz`` (committed, so that a later
+    session resumes them); removes it when no run is partial."""
+    archive = root / PARTIAL
+    archive.unlink(missing_ok=True)
+    partial = sorted(p.parent for p in (root / "checkpoints").glob("*/*/progress.json"))
+    if not partial:
+        return None
+    with tarfile.open(archive, "w:gz") as tar:
+        for folder in partial:
+            tar.add(folder, arcname=str(folder.relative_to(root)))
+    return archive
 
 
 def status(root: Path = ROOT, only: tuple[str, ...] = (), plan: tuple[Entry, ...] = PLAN,
@@ -227,8 +260,7 @@ def run_entry(
     if snapshots is not None and result.resumed_from is not None:
         snapshots[:] = sorted({s["iteration"]: s for s in snapshots}.values(), key=lambda s: s["iteration"])
     spent = time.monotonic() - started
-    progress = read_json(root / "progress.json", {})
-    known = progress.get(entry.key, {"gpu_s": 0.0, "calls": 0})
+    known = read_json(progress_path(entry, root), {"gpu_s": 0.0, "calls": 0})
     known.update(
         gpu_s=known["gpu_s"] + spent,
         calls=known["calls"] + 1,
@@ -237,13 +269,10 @@ def run_entry(
         device=device_name(),
     )
     if not result.finished:
-        progress[entry.key] = known
-        write_json(root / "progress.json", progress)
+        write_json(progress_path(entry, root), known)
         print(f"  {entry.key}: stopped at {known['iterations_done']} iterations, checkpoint kept", flush=True)
         return False
     write_json(result_path(entry, root), record(entry, config, result, known, snapshots))
-    progress.pop(entry.key, None)
-    write_json(root / "progress.json", progress)
     shutil.rmtree(ckpt, ignore_errors=True)
     print(f"  {entry.key}: finished in {known['gpu_s'] / 60:.1f} GPU min over {known['calls']} call(s)", flush=True)
     return True
@@ -492,7 +521,7 @@ def report(root: Path = ROOT) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="python experiments/paper.py", description=__doc__.splitlines()[0])
-    parser.add_argument("command", choices=("status", "run", "report"))
+    parser.add_argument("command", choices=("status", "run", "report", "pack"))
     parser.add_argument("--budget-s", type=float, default=540.0, help="wall-clock seconds for `run` (default 540)")
     parser.add_argument("--only", nargs="*", default=(), help="envs, run labels, env/label keys or figures to keep")
     parser.add_argument("--seeds", type=int, nargs="*", default=PAPER_SEEDS, help="seeds (default: 2016-2021)")
@@ -502,7 +531,10 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     only = tuple(args.only)
     overrides = parse_overrides(tuple(args.set))
-    if args.command == "status":
+    unpack(args.root)
+    if args.command == "pack":
+        print(pack(args.root) or "no partial run: nothing to pack")
+    elif args.command == "status":
         print(status(args.root, only, overrides=overrides))
     elif args.command == "run":
         run(args.budget_s, only, tuple(args.seeds), args.root, overrides=overrides)

@@ -45,7 +45,19 @@ def test_a_stopped_run_resumes_to_the_uninterrupted_result(tmp_path):
     assert [s["iteration"] for s in b["snapshots"]] == [s["iteration"] for s in a["snapshots"]]
     assert b["calls"] == 2 and a["calls"] == 1 and not paper.checkpoint_dir(entry, pieces).exists()
     assert paper.state_of(entry, pieces)[0] == "done"
-    assert json.loads((pieces / "progress.json").read_text()) == {}
+
+
+def test_partial_runs_travel_packed_to_a_fresh_checkout(tmp_path):
+    here, fresh = tmp_path / "here", tmp_path / "fresh"
+    entry = PLAN[1]
+    assert not paper.run_entry(entry, time.monotonic(), SEEDS, here, TINY)
+    assert paper.pack(here) == here / paper.PARTIAL
+    fresh.mkdir()
+    (fresh / paper.PARTIAL).write_bytes((here / paper.PARTIAL).read_bytes())
+    paper.unpack(fresh)
+    assert paper.state_of(entry, fresh) == paper.state_of(entry, here)
+    assert paper.run_entry(entry, time.monotonic() + 3600, SEEDS, fresh, TINY)
+    assert paper.pack(fresh) is None and not (fresh / paper.PARTIAL).exists()
 
 
 def test_a_record_holds_the_budget_archive_and_best_policies(tmp_path):
