@@ -119,6 +119,11 @@ def config_of(entry: Entry, root: Path = ROOT, overrides: dict[str, Any] | None 
     )
 
 
+def paper_generations(env: str) -> int:
+    """The paper's ES generations per run for ``env`` (§4: 3000), or Config's default off the paper's tasks."""
+    return (Config.paper(env) if env in tasks() else Config(env=env)).total_generations
+
+
 def result_path(entry: Entry, root: Path = ROOT) -> Path:
     return root / entry.env / f"{entry.label}.json"
 
@@ -342,7 +347,8 @@ def record(entry: Entry, config: Config, result: Any, known: dict[str, Any], sna
         "variant": dict(entry.variant),
         "seeds": list(result.seeds),
         "budget": {
-            "fraction": entry.fraction,
+            # of the paper's generations for the task (a --set override shows here too)
+            "fraction": config.total_generations / paper_generations(entry.env),
             "num_generations": config.num_generations,
             "total_generations": config.total_generations,
             "iterations": known["iterations"],
