@@ -12,6 +12,7 @@ import importlib
 from collections.abc import Callable
 from typing import Any
 
+from envs import quiet
 from envs.base import (
     BEHAVIORS,
     CONTRACT,
@@ -22,6 +23,10 @@ from envs.base import (
     check_contract,
     task_spec,
 )
+
+# Before any env module imports Brax (and with it mujoco.mjx): MuJoCo's "Failed to import
+# warp" lines stay off the screen unless the Warp implementation was asked for.
+quiet.install()
 
 # name -> "module:factory"; the factory takes the options of make() as keywords.
 _REGISTRY: dict[str, str] = {
@@ -78,6 +83,8 @@ def make(name: str, **options: Any) -> Any:
     check_name(name)
     if options.get("backend") == WARP_BACKEND:
         from envs import warp
+
+        quiet.want_warp()  # MuJoCo's Warp import messages matter now: let them through
 
         max_worlds = options.pop("max_worlds", 1024)
         allow_cpu = options.pop("allow_cpu", False)

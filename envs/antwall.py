@@ -38,6 +38,7 @@ from brax.envs.base import PipelineEnv, State
 from brax.io import mjcf
 from etils import epath
 
+from envs import quiet
 from envs.base import EpisodeMetric
 from envs.locomotion import BACKENDS, check_backend
 
@@ -76,7 +77,8 @@ class AntWall(PipelineEnv):
         **kwargs: Any,
     ):
         check_backend(backend, BACKENDS)
-        sys = mjcf.load(ASSET)
+        with quiet.brax_loading():
+            sys = mjcf.load(ASSET)
         n_frames = 5
         # The same per-backend settings as Brax's Ant.
         if backend in ("spring", "positional"):
@@ -146,10 +148,10 @@ class AntWall(PipelineEnv):
         """Draws the walls (grey), the goal (gold star) and the start (black dot) on a matplotlib axis."""
         from matplotlib.patches import Rectangle
 
-        for cx, cy, hx, hy in WALLS:
-            ax.add_patch(Rectangle((cx - hx, cy - hy), 2 * hx, 2 * hy, color="0.4"))
-        ax.plot(*GOAL, marker="*", color="gold", markersize=16, markeredgecolor="k")
-        ax.plot(0.0, 0.0, marker="o", color="k")
+        for i, (cx, cy, hx, hy) in enumerate(WALLS):  # labelled once, for the legend
+            ax.add_patch(Rectangle((cx - hx, cy - hy), 2 * hx, 2 * hy, color="0.4", label=None if i else "wall"))
+        ax.plot(*GOAL, marker="*", color="gold", markersize=16, markeredgecolor="k", linestyle="", label="goal")
+        ax.plot(0.0, 0.0, marker="o", color="k", linestyle="", label="start")
         (x0, y0), (x1, y1) = self.descriptor_bounds
         ax.set_xlim(x0, x1)
         ax.set_ylim(y0, y1)

@@ -51,6 +51,7 @@ import jax
 import jax.numpy as jnp
 from brax.envs.base import Env, State, Wrapper
 
+from envs import quiet
 from envs.base import BEHAVIORS, EpisodeMetric
 
 BACKENDS = ("mjx", "generalized", "positional", "spring")
@@ -161,7 +162,8 @@ def _brax(name: str, backend: str, options: dict[str, Any]) -> Env:
     check_backend(backend)
     from brax import envs as brax_envs
 
-    return brax_envs.get_environment(name, backend=backend, **options)
+    with quiet.brax_loading():
+        return brax_envs.get_environment(name, backend=backend, **options)
 
 
 def _position_task(env: Env, episode_length: int, bounds: Any, eval_metrics: tuple = ()) -> Task:
