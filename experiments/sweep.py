@@ -105,7 +105,8 @@ class Sweep:
     vmap_seeds: bool = True
     """Run a run's seeds vmapped in one program; False: one after another."""
     quick: bool = False
-    """A small sweep on point_maze (about a minute on a CPU): 2 seeds, a tiny budget, four algorithms."""
+    """A small sweep (about a minute on a CPU for the point maze): 2 seeds, a tiny budget, four
+    algorithms, on --envs (default: the point maze)."""
     force: bool = False
     """Rerun runs whose results already exist."""
     checkpoint_every: int | None = None
@@ -132,7 +133,6 @@ def quick_sweep(sweep: Sweep) -> Sweep:
     return dataclasses.replace(
         sweep,
         algos=QUICK_ALGOS if sweep.algos == defaults.algos else sweep.algos,
-        envs=("point_maze",),
         seeds=(0, 1) if sweep.seeds == defaults.seeds else sweep.seeds,
         results_dir=Path("results/sweep_quick") if sweep.results_dir == defaults.results_dir else sweep.results_dir,
     )
@@ -342,7 +342,9 @@ def table(records: list[dict[str, Any]]) -> str:
                     cells.append("n/a")
                     continue
                 cell = f"{np.mean(v):.4g} ± {np.std(v):.2g}"
-                cells.append(f"**{cell}**" if means[label] == ordered[0] else cell)
+                # A row where every column ties has no best: nothing is bold.
+                tied = ordered[0] == ordered[-1] and len(ordered) > 1
+                cells.append(f"**{cell}**" if means[label] == ordered[0] and not tied else cell)
             lines.append(f"| {env} | {metric} | " + " | ".join(cells) + " |")
     lines.append(
         "| | average rank | "
@@ -362,26 +364,48 @@ def curves(records: list[dict[str, Any]], env: str, path: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    metrics = list(metric_directions(env))
-    fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 3.6), squeeze=False)
+    # (label, metric) -> (env steps, mean over seeds, std over seeds)
+    series: dict[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
     for record in records:
         if record["run"].env != env or "metrics" not in record:
             continue
         per_seed = record["metrics"]
         first = max(m["env_steps"][0] for m in per_seed)
         grid = np.linspace(first, min(m["env_steps"][-1] for m in per_seed), 200)
-        for ax, metric in zip(axes[0], metrics):
-            if metric not in per_seed[0]:
-                continue
-            ys = np.stack([np.interp(grid, m["env_steps"], m[metric]) for m in per_seed])
-            mean, std = ys.mean(0), ys.std(0)
-            (line,) = ax.plot(grid, mean, label=record["run"].label)
-            ax.fill_between(grid, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+        for metric in metric_directions(env):
+            if metric in per_seed[0]:
+                ys = np.stack([np.interp(grid, m["env_steps"], m[metric]) for m in per_seed])
+                series[(record["run"].label, metric)] = (grid, ys.mean(0), ys.std(0))
+    # A metric that is one constant in every run and seed (no run reached the goal, say) gets
+    # no panel of its own, only a note: a flat line says nothing a sentence does not.
+    metrics, constant = [], []
+    for metric in metric_directions(env):
+        curves_of_metric = [(mean, std) for (_, m), (_, mean, std) in series.items() if m == metric]
+        if not curves_of_metric:
+            continue
+        means = np.concatenate([mean for mean, _ in curves_of_metric])
+        stds = np.concatenate([std for _, std in curves_of_metric])
+        if np.all(means == means[0]) and np.all(stds == 0):
+            constant.append(f"{metric} = {means[0]:.3g}")
+        else:
+            metrics.append(metric)
+    metrics = metrics or ["best_reward"]
+    fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 3.6), squeeze=False)
+    colours = {}
+    for (label, metric), (grid, mean, std) in series.items():
+        if metric not in metrics:
+            continue
+        ax = axes[0][metrics.index(metric)]
+        (line,) = ax.plot(grid, mean, label=label, color=colours.get(label))
+        colours[label] = line.get_color()
+        ax.fill_between(grid, mean - std, mean + std, color=line.get_color(), alpha=0.2)
     for ax, metric in zip(axes[0], metrics):
         ax.set_xlabel("env steps")
         ax.set_ylabel(metric)
         ax.set_title(f"{env}: {metric}")
-    axes[0][0].legend(fontsize="small")
+        ax.legend(fontsize="small")  # on every panel: each may be read (or cropped) alone
+    if constant:
+        fig.suptitle(f"the same in every run and seed: {', '.join(constant)}", fontsize="small")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
