@@ -1,29 +1,90 @@
 """Command line: ``python -m edocs_jax [--env ...] [--algo ...] ...`` (or ``edocs-train``).
 
 Options are the fields of :class:`edocs_jax.Config` (``--help`` lists them with their
-documentation), parsed by tyro. Results go to ``<results-dir>/<env>_<algo>_seed<seed>/``;
-metrics stream to ``metrics.jsonl`` there as the run goes (unless ``--metrics-path`` says
-elsewhere). ``--checkpoint-dir`` turns checkpoints on; ``--resume`` / ``--auto-resume``
-continue a run from its latest one.
+documentation and valid values), parsed by tyro; ``--paper`` starts from the paper's
+settings for ``--env`` (``Config.paper``), and every other flag overrides them.
+
+Each run gets its own results folder, ``<results-dir>/<env>_<algo>_seed<seed>-<hash>/``
+(``hash``: six hex digits of the config's fields that change results), or
+``<results-dir>/<name>/`` with ``--name``. A folder that holds a finished run is never
+overwritten unless ``--overwrite`` says so. Metrics stream to ``metrics.jsonl`` there as
+the run goes (unless ``--metrics-path`` says elsewhere). ``--checkpoint-dir`` turns
+checkpoints on; ``--resume`` / ``--auto-resume`` continue a run from its latest one.
+
+On a task with a goal behind a wall the run ends with a sentence on what it reached; on
+the point maze the main job also runs Vanilla ES at the same budget (``--compare``), so the
+summary says what EDO-CS finds and Vanilla ES does not. A user's mistake (an unknown name,
+a checkpoint folder in the wrong state) is a one-line error, without a traceback.
 """
 
 from __future__ import annotations
 
+import argparse
+import ast
 import dataclasses
+import hashlib
+import inspect
+import json
+import os
+import re
+import shutil
+import sys
+import textwrap
 from pathlib import Path
+from typing import Annotated, Any, Literal, Optional
 
 import tyro
 
+from edocs_jax import config as config_lib
 from edocs_jax.config import Config
+
+# How the summary names the algorithms (the paper's spelling).
+DISPLAY_NAMES = {
+    "edocs": "EDO-CS",
+    "vanilla_es": "Vanilla ES",
+    "nsr_es": "NSR-ES",
+    "cvt_es": "CVT-ES",
+    "me_es": "ME-ES",
+    "dvd_es": "DvD-ES",
+    "qd_rl": "QD-RL",
+    "edo_dos_pair": "EDO-DOS (pair)",
+    "edo_dos_det": "EDO-DOS (det)",
+}
+# Envs cheap enough that the main job's comparison run costs seconds (``--compare auto``).
+COMPARE_AUTO_ENVS = ("point_maze",)
+# Files of a results folder that ``--overwrite`` replaces (report.write_results' and the stream).
+RESULT_FILES = ("metrics.json", "metrics.csv", "archive.json", "archive.png", "curve.png", "metrics.jsonl")
+# What each file holds, for the list printed at the end.
+FILE_NOTES = {
+    "metrics_jsonl": "one line of metrics per iteration, written as the run went",
+    "metrics_json": "every metric, one row per iteration",
+    "metrics_csv": "the scalar metrics, one row per iteration",
+    "archive_json": "the final archive's rewards and behaviours, the resolved config, timings",
+    "archive_png": "the archive's behaviours over the task, coloured by reward",
+    "curve_png": "best and mean archive reward against environment steps",
+}
+
+
+class UsageError(Exception):
+    """A mistake on the command line: shown as a one-line error, without a traceback."""
 
 
 @dataclasses.dataclass(frozen=True)
 class Main:
     """Train with EDO-CS (or a baseline) and write metrics, the archive and plots."""
 
-    config: tyro.conf.OmitArgPrefixes[Config] = dataclasses.field(default_factory=Config)
+    config: Any = None  # the Config options; replaced by cli_config_type() in cli_type()
+    paper: bool = False
+    """Start from the paper's settings for --env (Tables 3-4: Config.paper); any other flag overrides them."""
     results_dir: Path = Path("results")
     """Folder under which this run's results folder is made."""
+    name: Optional[str] = None  # noqa: UP045 - tyro shows X | None and Optional alike
+    """This run's results folder under --results-dir; default: <env>_<algo>_seed<seed>-<config hash>."""
+    overwrite: bool = False
+    """Run again even if the results folder holds a finished run of this config, replacing its results."""
+    compare: str = "auto"
+    """A second algorithm run at the same budget, for the summary: an algorithm name, "none", or
+    "auto" (Vanilla ES on the point maze, where it takes seconds; none elsewhere)."""
     resume: bool = False
     """Continue from the latest checkpoint in --checkpoint-dir (default: the results folder's
     checkpoints/); an error if there is none."""
@@ -32,26 +93,327 @@ class Main:
     line serves the first start and every restart after preemption."""
 
 
-def main(argv: list[str] | None = None) -> Path:
-    args = tyro.cli(Main, args=argv)
-    from edocs_jax import report
-    from edocs_jax.train import make_env, train
+# -- the options: Config's fields, with their valid values and plain-text help -----------------
 
-    config = args.config
-    env = make_env(config)
-    out = args.results_dir / f"{config.env}_{config.algo}_seed{config.seed}"
-    resume = "auto" if args.auto_resume else args.resume
-    if resume and config.checkpoint_dir is None:
-        config = config.replace(checkpoint_dir=str(out / "checkpoints"))
-    if config.metrics_path is None:
+
+def plain_text(doc: str) -> str:
+    """A docstring as one paragraph of plain text: no reST double backticks, no line breaks."""
+    return " ".join(re.sub(r"``([^`]*)``", r"\1", doc).split())
+
+
+def field_docs(cls: type) -> dict[str, str]:
+    """The docstrings under the fields of a dataclass (the string after each annotated field)."""
+    try:
+        tree = ast.parse(textwrap.dedent(inspect.getsource(cls)))
+    except (OSError, TypeError):  # no source (a frozen build): no help text
+        return {}
+    body = tree.body[0].body  # type: ignore[attr-defined]
+    docs = {}
+    for node, after in zip(body, body[1:]):
+        if (
+            isinstance(node, ast.AnnAssign)
+            and isinstance(node.target, ast.Name)
+            and isinstance(after, ast.Expr)
+            and isinstance(after.value, ast.Constant)
+            and isinstance(after.value.value, str)
+        ):
+            docs[node.target.id] = plain_text(after.value.value)
+    return docs
+
+
+def choices() -> dict[str, tuple[str, ...]]:
+    """The valid values of the Config fields that take a name (read when the parser is built,
+    so envs registered with ``envs.register`` are among them)."""
+    import envs
+    from edocs_jax.selection import ALGORITHMS
+
+    return {
+        "env": envs.names(),
+        "algo": tuple(sorted(ALGORITHMS)),
+        "clustering": config_lib.CLUSTERINGS,
+        "behavior": envs.BEHAVIORS,
+        "fitness_shaping": config_lib.SHAPINGS,
+        "budget_per": config_lib.BUDGETS,
+        "backend": envs.PHYSICS_BACKENDS,
+    }
+
+
+def cli_config_type(defaults: Config) -> type:
+    """A dataclass with Config's fields for tyro: names as choices, help as plain text, the
+    defaults of ``defaults``; it builds (and so validates) a Config when constructed."""
+    docs, names = field_docs(Config), choices()
+    fields = []
+    for field in dataclasses.fields(Config):
+        kind: Any = field.type
+        if field.name in names:
+            kind = Literal[names[field.name]]  # type: ignore[valid-type]
+            if field.name in ("behavior", "backend"):  # None: the env's default
+                kind = Optional[kind]  # noqa: UP045
+        else:
+            kind = eval(field.type, vars(config_lib))  # the annotation is a string (PEP 563)
+        default = getattr(defaults, field.name)
+        help_text = docs.get(field.name, "")
+        fields.append((field.name, Annotated[kind, tyro.conf.arg(help=help_text)], dataclasses.field(default=default)))
+
+    def to_config(self: Any) -> Config:
+        return Config(**{f.name: getattr(self, f.name) for f in dataclasses.fields(Config)})
+
+    def check(self: Any) -> None:
+        to_config(self)  # a bad value raises ValueError naming the field: tyro shows it boxed
+
+    cls = dataclasses.make_dataclass(
+        "Config", fields, frozen=True, namespace={"__post_init__": check, "to_config": to_config}
+    )
+    cls.__doc__ = "The run's settings: the fields of edocs_jax.Config."
+    return cls
+
+
+def cli_type(defaults: Config) -> type:
+    """:class:`Main` for tyro: ``config`` becomes the options of :func:`cli_config_type`,
+    ``--compare`` gets its choices, every field its help as plain text."""
+    from edocs_jax.selection import ALGORITHMS
+
+    docs = field_docs(Main)
+    fields = []
+    for field in dataclasses.fields(Main):
+        if field.name == "config":
+            options = cli_config_type(defaults)
+            fields.append(("config", tyro.conf.OmitArgPrefixes[options], dataclasses.field(default_factory=options)))
+            continue
+        kind = eval(field.type, globals())  # the annotation is a string (PEP 563)
+        if field.name == "compare":
+            kind = Literal[("auto", "none", *sorted(ALGORITHMS))]  # type: ignore[misc]
+        help_text = tyro.conf.arg(help=docs.get(field.name, ""))
+        fields.append((field.name, Annotated[kind, help_text], dataclasses.field(default=field.default)))
+    cls = dataclasses.make_dataclass("Main", fields, frozen=True)
+    cls.__doc__ = Main.__doc__
+    return cls
+
+
+def preset_defaults(argv: list[str]) -> Config:
+    """The defaults the flags override: Config's, or with --paper the paper's for --env."""
+    pre = argparse.ArgumentParser(add_help=False)
+    pre.add_argument("--paper", action="store_true")
+    pre.add_argument("--env", default=Config.env)
+    known, _ = pre.parse_known_args(argv)
+    if not known.paper:
+        return Config()
+    from edocs_jax.presets import paper_settings, tasks
+
+    try:
+        return Config(**paper_settings(known.env))
+    except ValueError:
+        raise UsageError(
+            f"--paper: the paper has no settings for --env {known.env}; it trains on: {', '.join(tasks())}"
+        ) from None
+
+
+def program_name() -> str:
+    """How the user ran this: ``edocs-train`` (the installed script), else ``python -m edocs_jax``."""
+    script = os.path.basename(sys.argv[0]) if sys.argv else ""
+    return "edocs-train" if script == "edocs-train" else "python -m edocs_jax"
+
+
+def parse(argv: list[str] | None) -> tuple[Main, Config]:
+    """The parsed command line and its Config; tyro reports bad flags and values itself."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    defaults = preset_defaults(argv)
+    parsed = tyro.cli(cli_type(defaults), args=argv, prog=program_name())
+    values = {f.name: getattr(parsed, f.name) for f in dataclasses.fields(Main)}
+    config = values.pop("config").to_config()
+    return Main(config=config, **values), config
+
+
+# -- results folders --------------------------------------------------------------------------
+
+
+def config_hash(config: Config) -> str:
+    """Six hex digits of the config's fields that change results (not logging, checkpoints, devices)."""
+    from edocs_jax.checkpoint import RESUMABLE_FIELDS
+    from edocs_jax.report import to_jsonable
+
+    fields = {
+        f.name: to_jsonable(getattr(config, f.name))
+        for f in dataclasses.fields(config)
+        if f.name not in RESUMABLE_FIELDS
+    }
+    return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:6]
+
+
+def run_folder(results_dir: Path, config: Config, name: str | None = None) -> Path:
+    """``results_dir/name``, or ``results_dir/<env>_<algo>_seed<seed>-<config_hash>`` for a
+    resolved config (the env's defaults filled in, so that equal runs share a folder)."""
+    if name is not None:
+        if not name or Path(name).name != name or name in (".", ".."):
+            raise UsageError(f"--name {name!r}: must be a folder name, without '/'")
+        return results_dir / name
+    return results_dir / f"{config.env}_{config.algo}_seed{config.seed}-{config_hash(config)}"
+
+
+def clear_results(folder: Path, checkpoint_dir: Path) -> None:
+    """Removes a finished run's result files and its default checkpoints (for --overwrite)."""
+    for file in RESULT_FILES:
+        (folder / file).unlink(missing_ok=True)
+    if checkpoint_dir.is_dir():
+        shutil.rmtree(checkpoint_dir)
+
+
+def check_checkpoints(config: Config, resume: bool | str) -> None:
+    """The checkpoint folder is in the state the flags expect: empty for a fresh run, holding
+    a checkpoint for --resume. Said in the command line's words, before anything compiles."""
+    if config.checkpoint_dir is None:
+        return
+    from edocs_jax import checkpoint
+
+    folder = config.checkpoint_dir
+    saved = checkpoint.steps(folder)
+    if not resume and saved:
+        raise UsageError(
+            f"--checkpoint-dir {folder} already holds checkpoints of a run (iterations {saved}): pass --resume to "
+            "continue it, --auto-resume to continue it whenever there is one, or choose another --checkpoint-dir"
+        )
+    if resume is True and not saved:
+        raise UsageError(
+            f"--resume: there is no checkpoint to continue from in {folder}; leave out --resume to start afresh, "
+            "or pass --auto-resume to continue when there is one and start afresh otherwise"
+        )
+
+
+# -- the run and its summary ------------------------------------------------------------------
+
+
+def budget_line(config: Config) -> str:
+    """What a run will do, in iterations and ES generations, before it starts."""
+    from edocs_jax.selection import get, num_iterations
+
+    algorithm = get(config.algo)
+    iterations, parents = num_iterations(algorithm, config), algorithm.num_parents(config)
+    per_iteration = f"{parents} policies × " if parents > 1 else ""
+    total = iterations * parents * config.generations_per_iteration
+    return (
+        f"{DISPLAY_NAMES.get(config.algo, config.algo)} on {config.env}, seed {config.seed}: {iterations} iterations "
+        f"of {per_iteration}T' = {config.generations_per_iteration} ES generations ({total} in all), "
+        f"{2 * config.num_pairs} perturbations each"
+    )
+
+
+def summary_line(config: Config, final: dict[str, Any], budget_note: str = "") -> str:
+    """One sentence on a finished run: what it reached (report.outcome) and its best reward."""
+    from edocs_jax.report import outcome
+
+    name = DISPLAY_NAMES.get(config.algo, config.algo)
+    reached = outcome(final)
+    best = f"best reward {float(final['best_reward']):.3g}, {int(final['archive_size'])} policies in the archive"
+    return f"{name}{budget_note} {reached} ({best})." if reached else f"{name}{budget_note.rstrip(',')}: {best}."
+
+
+def compare_algo(args: Main, config: Config) -> str | None:
+    """The algorithm of the comparison run (``--compare``), or None for none."""
+    from edocs_jax.selection import ALGORITHMS
+
+    choice = args.compare
+    if choice == "auto":
+        choice = "vanilla_es" if config.env in COMPARE_AUTO_ENVS else "none"
+    if choice == "none" or choice == config.algo:
+        return None
+    if choice not in ALGORITHMS:
+        raise UsageError(f"--compare {choice!r}: must be auto, none, or one of {', '.join(sorted(ALGORITHMS))}")
+    return choice
+
+
+def run_one(
+    args: Main, config: Config, env: Any, resume: bool | str, *, checkpoints: bool
+) -> tuple[Path, dict[str, Any], dict[str, Path]]:
+    """Trains ``config`` into its own results folder (or reuses that folder's finished results
+    when ``checkpoints`` is False, the comparison run's case); returns the folder, the final
+    metrics row and the result files."""
+    from edocs_jax import checkpoint, report
+    from edocs_jax.checkpoint import CheckpointError
+    from edocs_jax.train import resolve, train
+
+    try:
+        resolved = resolve(config, env)
+    except ValueError as error:
+        raise UsageError(str(error)) from None
+    out = run_folder(args.results_dir, resolved, args.name if checkpoints else None)
+    default_checkpoints = out / "checkpoints"
+    if checkpoints and resume and config.checkpoint_dir is None:
+        config = config.replace(checkpoint_dir=str(default_checkpoints))
+    if not checkpoints:
+        config = config.replace(checkpoint_dir=None)
+    if config.metrics_path is None or not checkpoints:
         config = config.replace(metrics_path=str(out / "metrics.jsonl"))
-    result = train(config, env, resume=resume)
+    resumable = bool(resume) and config.checkpoint_dir is not None and bool(checkpoint.steps(config.checkpoint_dir))
+    if report.is_finished(out) and not resumable:
+        if not args.overwrite:
+            if not checkpoints:  # the comparison: its results stand, whatever the main run does
+                return out, report.final_metrics(out), {}
+            raise UsageError(
+                f"{out}/ already holds the finished results of this run (the same config and seed give the same "
+                "result): pass --overwrite to run it again, or --name NAME to write another folder"
+            )
+        clear_results(out, default_checkpoints)
+    check_checkpoints(config, resume)
+    print(budget_line(resolved), flush=True)
+    try:
+        result = train(config, env, resume=resume)
+    except CheckpointError as error:
+        raise UsageError(str(error)) from None
     paths = report.write_results(result, env, out)
-    best = float(result.metrics["best_reward"][-1])
-    print(f"best reward {best:.2f}; archive {int(result.archive.valid.sum())} policies; results in {out}/")
-    for name, path in paths.items():
-        print(f"  {name}: {path}")
+    if config.metrics_path is not None:
+        paths = {"metrics_jsonl": Path(config.metrics_path), **paths}
+    return out, {k: v[-1] for k, v in result.metrics.items() if v.ndim == 1}, paths
+
+
+def main(argv: list[str] | None = None) -> Path:
+    """Parses the command line, runs it, prints the summary; returns the results folder."""
+    try:
+        return _main(argv)
+    except UsageError as error:
+        usage_error(str(error))
+        raise SystemExit(2) from None
+
+
+def _main(argv: list[str] | None) -> Path:
+    args, config = parse(argv)
+    from edocs_jax.train import make_env
+
+    try:
+        env = make_env(config)
+    except (ValueError, RuntimeError) as error:  # a backend the task or this machine cannot run
+        raise UsageError(str(error)) from None
+    resume = "auto" if args.auto_resume else args.resume
+    other = compare_algo(args, config)
+    out, final, paths = run_one(args, config, env, resume, checkpoints=True)
+    lines = [summary_line(config, final)]
+    if other is not None:
+        # The same budget: the same ES generations in all (selection.num_iterations).
+        baseline = config.replace(algo=other, fixed_lambda=None, clustering="kmeans", metrics_path=None)
+        baseline_out, baseline_final, _ = run_one(args, baseline, env, False, checkpoints=False)
+        lines.append(summary_line(baseline, baseline_final, ", at the same budget,"))
+    print()
+    print("\n".join(lines))
+    print(f"\n{DISPLAY_NAMES.get(config.algo, config.algo)}'s results in {out}/:")
+    for key, path in paths.items():
+        shown = path.name if path.parent == out else str(path)
+        print(f"  {shown:<14} {FILE_NOTES.get(key, '')}")
+    if other is not None:
+        print(f"{DISPLAY_NAMES.get(other, other)}'s in {baseline_out}/ (--compare none skips that run).")
     return out
+
+
+def usage_error(message: str) -> None:
+    """Prints ``message`` boxed on stderr, as tyro shows a bad flag."""
+    width = min(shutil.get_terminal_size((80, 24)).columns, 100) - 4
+    # Flags (--auto-resume) and paths stay whole on their lines.
+    body = textwrap.wrap(message, width, break_on_hyphens=False, break_long_words=False)
+    body += ["─" * width, f"For full helptext, run {program_name()} --help"]
+    width = max(len(line) for line in body)
+    title = "─ Error "
+    box = [f"╭{title}{'─' * (width + 2 - len(title))}╮"]
+    box += [f"│ {line.ljust(width)} │" for line in body]
+    box.append(f"╰{'─' * (width + 2)}╯")
+    print("\n".join(box), file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -30,7 +30,8 @@ class Config:
 
     Choices the paper leaves open, and the defaults taken (see DESIGN.md):
 
-    - ``num_pairs``: 100 antithetic pairs per policy per generation, as DvD-ES.
+    - ``num_pairs``: 100 antithetic pairs per policy per generation in the paper presets,
+      as DvD-ES (50 by default: the main job on the point maze).
     - fitness shaping: centered ranks, R and Div ranked separately and mixed by λ.
     - the policy: a tanh MLP of ``hidden_sizes``; observations normalised by running
       mean/std (std floored at 0.01), frozen inside a generation.
@@ -47,15 +48,18 @@ class Config:
 
     # -- the task and the algorithm --
     env: str = "point_maze"
-    """Environment name (``envs.names()``); only a label when ``train`` gets an env object."""
+    """Environment name (``envs.names()``). With an env object passed to ``train``, the run is
+    labelled by that env (``envs.label``) unless this is a label of the user's own."""
     algo: str = "edocs"
     """Algorithm name (``edocs_jax.ALGORITHMS``)."""
     seed: int = 0
     """PRNG seed; the same config and seed give the same result."""
 
     # -- budget (Algorithm 1, §4) --
-    num_generations: int = 1500
+    num_generations: int = 2000
     """T: ES generations of the whole run, all reproduced policies together (paper: 3000).
+    The default is the main job's: EDO-CS escapes the point maze's trap in 40 iterations
+    (of K = 5 policies × T' = 10 generations), Vanilla ES stays trapped in its 200.
 
     §4 gives every algorithm "the same number (i.e., 3000) of generations of ES optimizer"
     and counts 600 x-axis units of five generations each: 600 × 5 = 3000 only holds if T
@@ -89,8 +93,9 @@ class Config:
     "ward", "spectral", "birch" (``edocs_jax.clustering``). Only for algorithms that cluster."""
 
     # -- reproduction (§3.3) --
-    num_pairs: int = 100
-    """n: antithetic perturbation pairs per policy per generation (2n rollouts)."""
+    num_pairs: int = 50
+    """n: antithetic perturbation pairs per policy per generation (2n rollouts). The default
+    is the main job's, for the point maze; the paper presets use DvD-ES's 100."""
     sigma: float = 0.05
     """σ: perturbation scale."""
     learning_rate: float = 0.02

@@ -110,6 +110,20 @@ def total_steps(counter: jax.Array) -> jax.Array:
     return counter[..., 0].astype(jnp.float32) * STEP_BASE + counter[..., 1].astype(jnp.float32)
 
 
+def nominal_budget(ctx: Context, iterations: jax.Array) -> dict[str, jax.Array]:
+    """Episodes run so far, warm-up included, and those episodes × the episode length.
+
+    ``env_steps`` counts live steps only (an episode that ends early counts its steps up to
+    ``done``); ``nominal_env_steps`` is the budget as libraries that count evaluations ×
+    episode length report it. Both are fixed by the config: every iteration runs
+    N·T'·2n perturbation episodes and N·eval_episodes evaluation episodes.
+    """
+    config = ctx.config
+    per_iteration = ctx.num_parents * (config.generations_per_iteration * 2 * config.num_pairs + config.eval_episodes)
+    episodes = config.archive_size * config.eval_episodes + iterations.astype(jnp.int32) * per_iteration
+    return {"episodes": episodes, "nominal_env_steps": episodes.astype(jnp.float32) * config.episode_length}
+
+
 # -- evaluation -----------------------------------------------------------------------------
 
 
@@ -235,6 +249,7 @@ def iteration_metrics(
         "mean_reward": jnp.nanmean(rewards),
         "archive_size": archive.size,
         "env_steps": total_steps(state.env_steps),
+        **nominal_budget(ctx, state.iteration),
         "nonfinite_episodes": state.nonfinite,
         "lambdas": selection.lambdas,
         "selected": selection.indices,

@@ -69,7 +69,6 @@ def write_results(result: Any, env: Any, directory: str | Path) -> dict[str, Pat
         "archive_png": directory / "archive.png",
         "curve_png": directory / "curve.png",
     }
-    atomic_write(paths["metrics_json"], json.dumps(to_jsonable(result.metrics)))
     atomic_write(paths["metrics_csv"], metrics_csv(result.metrics))
     valid = np.asarray(archive.valid)
     atomic_write(
@@ -87,9 +86,48 @@ def write_results(result: Any, env: Any, directory: str | Path) -> dict[str, Pat
             )
         ),
     )
-    atomic_write(paths["archive_png"], plot_archive(archive, env))
-    atomic_write(paths["curve_png"], plot_curve(result.metrics))
+    atomic_write(paths["archive_png"], plot_archive(archive, env, title=_run_title(result.config)))
+    atomic_write(paths["curve_png"], plot_curve(result.metrics, title=_run_title(result.config)))
+    # Last: a folder with metrics.json holds a finished run's results (see is_finished).
+    atomic_write(paths["metrics_json"], json.dumps(to_jsonable(result.metrics)))
     return paths
+
+
+def is_finished(directory: str | Path) -> bool:
+    """Whether ``directory`` holds the results of a finished run (:func:`write_results`
+    writes ``metrics.json`` last)."""
+    return (Path(directory) / "metrics.json").is_file()
+
+
+def final_metrics(directory: str | Path) -> dict[str, float]:
+    """The last row of the scalar metrics in a finished run's ``metrics.json``."""
+    metrics = json.loads((Path(directory) / "metrics.json").read_text())
+    return {k: v[-1] for k, v in metrics.items() if v and not isinstance(v[-1], list)}
+
+
+def outcome(final: dict[str, Any]) -> str | None:
+    """What a run's final archive achieved on a task with a goal behind a wall (the point
+    maze, AntWall), in words; None for a task without a goal.
+
+    ``final``: the last metrics row, with ``best_goal_distance`` and where the task has
+    them ``best_reached_goal`` and ``best_past_wall`` (each over the archive).
+    """
+    distance = final.get("best_goal_distance")
+    if distance is None:
+        return None
+    closest = f"its closest policy ends {float(distance):.2f} from the goal"
+    reached, past = final.get("best_reached_goal"), final.get("best_past_wall")
+    if reached is not None and float(reached) >= 1:
+        return f"reached the goal behind the wall: {closest}"
+    if past is not None and float(past) >= 1:
+        return f"got past the wall{' but not to the goal' if reached is not None else ''}: {closest}"
+    if past is not None:
+        return f"stayed trapped in front of the wall: {closest}"
+    return closest
+
+
+def _run_title(config: Any) -> str:
+    return f"{config.algo} on {config.env}, seed {config.seed}"
 
 
 def _figure():
@@ -108,7 +146,7 @@ def _png(fig) -> bytes:
     return buffer.getvalue()
 
 
-def plot_archive(archive: Any, env: Any) -> bytes:
+def plot_archive(archive: Any, env: Any, title: str = "archive") -> bytes:
     """The archive's behaviours over the task (as the paper's Figure 4), coloured by reward.
 
     Only the first two descriptor dimensions are drawn; the env's ``draw(ax)`` (walls,
@@ -125,16 +163,21 @@ def plot_archive(archive: Any, env: Any) -> bytes:
         points = ax.scatter(descriptors[:, 0], descriptors[:, 1], c=rewards, cmap="viridis", edgecolors="k", zorder=3)
         fig.colorbar(points, ax=ax, label="reward", shrink=0.8)
         best = int(np.argmax(rewards))
-        ax.scatter(*descriptors[best, :2], marker="*", s=250, c="red", edgecolors="k", zorder=4, label="best")
-        ax.legend(loc="lower left")
+        ax.scatter(
+            *descriptors[best, :2], marker="*", s=250, c="red", edgecolors="k", zorder=4, label="best policy"
+        )
+    # Every labelled thing (the env's walls, goal, start; the best policy) gets an entry, so
+    # that the goal's marker is not read against the colour scale of rewards.
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="lower left", fontsize="small", framealpha=0.85)
     ax.set_xlabel("behaviour 1 (final x)")
     ax.set_ylabel("behaviour 2 (final y)")
-    ax.set_title(f"archive: {len(rewards)} policies")
+    ax.set_title(f"{title}: {len(rewards)} policies in the archive")
     return _png(fig)
 
 
-def plot_curve(metrics: dict[str, np.ndarray]) -> bytes:
-    """Best and mean archive reward against environment steps."""
+def plot_curve(metrics: dict[str, np.ndarray], title: str = "learning curve") -> bytes:
+    """Best and mean archive reward against environment steps, titled ``title``."""
     plt = _figure()
     fig, ax = plt.subplots(figsize=(6, 4))
     steps = np.asarray(metrics["env_steps"])
@@ -142,6 +185,7 @@ def plot_curve(metrics: dict[str, np.ndarray]) -> bytes:
     ax.plot(steps, metrics["mean_reward"], label="archive mean", alpha=0.7)
     ax.set_xlabel("environment steps")
     ax.set_ylabel("reward")
+    ax.set_title(f"{title}: archive reward")
     ax.legend()
     ax.grid(alpha=0.3)
     return _png(fig)

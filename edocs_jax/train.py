@@ -62,19 +62,26 @@ class TrainResult:
 
 
 def resolve(config: Config, env: Any) -> Config:
-    """Fills the task-dependent ``None`` fields from the env's defaults.
+    """Fills the task-dependent ``None`` fields from the env's defaults, and labels the run
+    by the env used (``envs.label``).
 
     The env's insertion threshold is in the units of its own behaviour characterization,
     so a config that picks another characterization must give its threshold too.
     """
     spec = envs.task_spec(env)
+    if config.insert_threshold is None and spec.insert_threshold is None:
+        raise ValueError(envs.base.missing_threshold_message(spec))
     if config.behavior not in (None, spec.behavior) and config.insert_threshold is None:
         raise ValueError(
             f"Config.insert_threshold = None is invalid with behavior = {config.behavior!r}: the env's default "
             f"threshold ({spec.insert_threshold}) is a distance between {spec.behavior!r} descriptors; give "
             f"insert_threshold (>= 0) in units of {config.behavior!r} descriptors"
         )
+    # Runs are labelled by the env actually used: an env object replaces the default name
+    # (a user's own label, not a registered name, is kept).
+    name = config.env if config.env not in envs.names() else envs.label(env)
     return config.replace(
+        env=name,
         episode_length=config.episode_length or spec.episode_length,
         insert_threshold=spec.insert_threshold if config.insert_threshold is None else config.insert_threshold,
         behavior=config.behavior or spec.behavior,
@@ -446,13 +453,12 @@ class ProgressBar:
         latest = latest or {}
         if "env_steps" in latest:
             steps = float(latest["env_steps"])
-            if self.steps0 is None:
+            postfix["env_steps"] = f"{steps:.3g}"
+            if self.steps0 is None:  # no rate yet: the first update's time includes compilation
                 self.steps0, self.start = steps, time.perf_counter()
-                rate = float("nan")
             else:
                 rate = (steps - self.steps0) / max(time.perf_counter() - self.start, 1e-9)
-            postfix["env_steps"] = f"{steps:.3g}"
-            postfix["steps_per_s"] = f"{rate:.3g}"
+                postfix["steps_per_s"] = f"{rate:.3g}"
         if "best_reward" in latest:
             postfix["best"] = f"{float(latest['best_reward']):.4g}"
         if "archive_size" in latest:

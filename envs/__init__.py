@@ -21,6 +21,7 @@ from envs.base import (
     EpisodeMetric,
     TaskSpec,
     check_contract,
+    label,
     task_spec,
 )
 
@@ -85,7 +86,6 @@ def make(name: str, **options: Any) -> Any:
         from envs import warp
 
         quiet.want_warp()  # MuJoCo's Warp import messages matter now: let them through
-
         max_worlds = options.pop("max_worlds", 1024)
         allow_cpu = options.pop("allow_cpu", False)
         warp.check_warp(allow_cpu)  # before the MJX model is built: the error comes at once
@@ -94,7 +94,9 @@ def make(name: str, **options: Any) -> Any:
     if isinstance(factory, str):
         module_name, attribute = factory.split(":")
         factory = getattr(importlib.import_module(module_name), attribute)
-    return factory(**options)
+    env = factory(**options)
+    env.name = name  # the label of runs and results folders (envs.base.label)
+    return env
 
 
 __all__ = [
@@ -108,6 +110,7 @@ __all__ = [
     "check_contract",
     "check_name",
     "default_backend",
+    "label",
     "make",
     "names",
     "register",

@@ -13,6 +13,10 @@ keeps the contract can be trained on.
 - ``episode_length`` (int): steps per episode when the config does not set one.
 - ``behavior`` ("final_state" or "action"): the default behaviour characterization.
 - ``insert_threshold`` (float): the default archive insertion distance, in descriptor units.
+  There is no default: a run on an env without one must set ``Config.insert_threshold``
+  (the trainer refuses to guess; see :func:`missing_threshold_message`).
+- ``name`` (str): the env's label for runs and results folders; ``envs.make`` sets it to
+  the registered name, and without one the class name is used (:func:`label`).
 - ``descriptor_bounds`` ((low, high) tuples): the region the final-state descriptors live
   in, for grids (CVT-ES, ME-ES) and plots.
 - ``eval_metrics`` (tuple of :class:`EpisodeMetric`): extra per-episode scores that the
@@ -24,6 +28,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from typing import Any, Literal
 
 import jax
@@ -57,7 +62,7 @@ class TaskSpec:
 
     episode_length: int
     behavior: str
-    insert_threshold: float
+    insert_threshold: float | None  # None: the env has none, the config must give one
     descriptor_bounds: tuple[tuple[float, ...], tuple[float, ...]] | None
     eval_metrics: tuple[EpisodeMetric, ...]
 
@@ -67,9 +72,33 @@ def task_spec(env: Any) -> TaskSpec:
     return TaskSpec(
         episode_length=int(getattr(env, "episode_length", 1000)),
         behavior=str(getattr(env, "behavior", "final_state")),
-        insert_threshold=float(getattr(env, "insert_threshold", 0.0)),
+        insert_threshold=None if getattr(env, "insert_threshold", None) is None else float(env.insert_threshold),
         descriptor_bounds=getattr(env, "descriptor_bounds", None),
         eval_metrics=tuple(getattr(env, "eval_metrics", ())),
+    )
+
+
+def label(env: Any) -> str:
+    """The env's label for runs and folders: its ``name``, else its class name in snake case."""
+    name = getattr(env, "name", None)
+    if isinstance(name, str) and name:
+        return name
+    return re.sub(r"(?<!^)(?=[A-Z])", "_", type(env).__name__).lower()
+
+
+def missing_threshold_message(spec: TaskSpec) -> str:
+    """Why a run on an env without ``insert_threshold`` needs ``Config.insert_threshold``, and how to choose it."""
+    hint = ""
+    if spec.descriptor_bounds is not None:
+        low, high = spec.descriptor_bounds
+        side = min(float(b) - float(a) for a, b in zip(low, high, strict=False))
+        hint = f"; a twentieth of the env's smallest descriptor range, {side / 20:.3g}, is a place to start"
+    return (
+        "Config.insert_threshold = None is invalid for this env: it has no insert_threshold of its own. Give the "
+        "behaviour distance under which a new policy counts as the same behaviour as an archived one (it then "
+        "replaces that one only if better, instead of evicting the oldest policy): about the smallest distance "
+        "between behaviours worth telling apart, in descriptor units (the point maze uses 0.1 in its [-1, 1]^2 "
+        f"square, AntWall 0.5 m){hint}"
     )
 
 
@@ -182,7 +211,7 @@ def _check_task_attributes(env: Any, state: Any, stepped: Any, descriptor_size: 
         raise ValueError(f"env.episode_length is {spec.episode_length}, expected an integer >= 1")
     if spec.behavior not in BEHAVIORS:
         raise ValueError(f"env.behavior is {spec.behavior!r}, expected one of {BEHAVIORS}")
-    if not math.isfinite(spec.insert_threshold) or spec.insert_threshold < 0:
+    if spec.insert_threshold is not None and (not math.isfinite(spec.insert_threshold) or spec.insert_threshold < 0):
         raise ValueError(f"env.insert_threshold is {spec.insert_threshold}, expected a finite number >= 0")
     if spec.descriptor_bounds is not None:
         try:

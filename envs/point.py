@@ -112,8 +112,8 @@ class PointMass(Env):
         """Draws the walls (grey boxes) onto a matplotlib axis."""
         from matplotlib.patches import Rectangle
 
-        for x0, y0, x1, y1 in self.walls:
-            ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.4"))
+        for i, (x0, y0, x1, y1) in enumerate(self.walls):  # labelled once, for the legend
+            ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.4", label=None if i else "wall"))
         ax.set_xlim(-1, 1)
         ax.set_ylim(-1, 1)
         ax.set_aspect("equal")
@@ -140,9 +140,13 @@ class PointMaze(PointMass):
     # Every point within 0.25 of the goal lies behind the back wall (x > 0.45): reaching
     # this region means the trap was escaped.
     goal_radius = 0.25
+    # The back wall's far face: a point beyond it got around the trap (as AntWall's past_wall),
+    # whether or not it also reached the goal.
+    wall_far_x = 0.4
     eval_metrics = (
         EpisodeMetric("goal_distance", "goal_distance", episode="final", archive="min"),
         EpisodeMetric("reached_goal", "reached_goal", episode="final", archive="max"),
+        EpisodeMetric("past_wall", "past_wall", episode="final", archive="max"),
     )
 
     def __init__(self, **options: Any):
@@ -162,12 +166,16 @@ class PointMaze(PointMass):
 
     def task_metrics(self, position: jax.Array) -> dict[str, jax.Array]:
         distance = self.distance(position)
-        return {"goal_distance": distance, "reached_goal": (distance < self.goal_radius).astype(jnp.float32)}
+        return {
+            "goal_distance": distance,
+            "reached_goal": (distance < self.goal_radius).astype(jnp.float32),
+            "past_wall": (position[0] > self.wall_far_x).astype(jnp.float32),
+        }
 
     def draw(self, ax: Any) -> None:
         super().draw(ax)
-        ax.plot(*self.goal, marker="*", color="gold", markersize=16, markeredgecolor="k")
-        ax.plot(*self.start.tolist(), marker="o", color="k")
+        ax.plot(*self.goal, marker="*", color="gold", markersize=16, markeredgecolor="k", linestyle="", label="goal")
+        ax.plot(*self.start.tolist(), marker="o", color="k", linestyle="", label="start")
 
 
 class FourPeaks(PointMass):
