@@ -1,10 +1,16 @@
 """The environment contract of edocs-jax, and the task facts a trainer reads from an env.
 
 An environment is a Brax ``Env`` (``reset(key) -> State``, ``step(state, action) -> State``,
-``observation_size``, ``action_size``). Its ``State.info["descriptor"]`` holds the
-behaviour descriptor of the current state (for locomotion: the torso's (x, y)), updated
-every step; the final-state behaviour characterization reads it at the end of the
-episode, or at the first step where ``done`` is set.
+``action_size``). Its ``State.info["descriptor"]`` holds the behaviour descriptor of the
+current state (for locomotion: the torso's (x, y)), updated every step; the final-state
+behaviour characterization reads it at the end of the episode, or at the first step where
+``done`` is set.
+
+``observation_size`` is never read by edocs-jax's own code (trainer, experiments, tests),
+because Brax computes it on MJX envs by running an un-jitted reset (37-43 s for AntWall on
+a 2-core CPU). Shapes come from ``jax.eval_shape`` of ``reset`` and ``step`` instead
+(:func:`check_contract`), so an env need not implement it at all. (Brax's own ES trainer,
+the peer of ``experiments/bench.py``, reads it inside Brax.)
 
 Beyond that contract an env may carry task facts as plain attributes. Every one is
 optional; :func:`task_spec` reads them with the defaults below, so any Brax env that

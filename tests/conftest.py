@@ -1,5 +1,31 @@
-"""Shared test set-up: CPU only, float32 as in production."""
+"""Shared test set-up: CPU only, float32 as in production, compiled programs shared.
+
+Most of the suite's time is XLA compiling small programs, so:
+
+- XLA's CPU backend optimises less (``--xla_backend_optimization_level=1``): about half the
+  compile time of the point-maze trainer, loops as fast (level 0 would compile faster still
+  but run loops 3-4x slower), and the same results up to the last float bits (every
+  comparison in the tests is between runs under the same flags);
+- JAX's persistent compilation cache is on for the session, in ``.pytest_cache/jax`` (git
+  ignores it): a program compiled by one test (or one xdist worker) is loaded by the next
+  test that builds the same one, and a second session starts warm. Set
+  ``EDOCS_TEST_COMPILATION_CACHE`` to another folder, or to "" for none.
+
+Subprocesses started by tests inherit both through the environment.
+"""
 
 import os
+from pathlib import Path
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+os.environ["XLA_FLAGS"] = " ".join(
+    [os.environ.get("XLA_FLAGS", ""), "--xla_backend_optimization_level=1"]
+).strip()
+_default_cache = Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax"
+_cache = os.environ.get("EDOCS_TEST_COMPILATION_CACHE", str(_default_cache))
+if _cache:
+    os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _cache)
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+    os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+
+import envs  # noqa: E402, F401 - first, so that MuJoCo's Warp import lines stay quiet in tests too

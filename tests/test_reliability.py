@@ -485,6 +485,7 @@ def test_the_progress_bar_takes_any_summary(capsys):
         bar.update(1)
     err = capsys.readouterr().err
     assert "sweep" in err and "3/3" in err and "best=1.5" in err and "seed=3" in err
+    assert "nan" not in err  # no rate before there are two updates to measure it from
 
 
 def test_tensorboard_without_its_package_is_a_clear_error(monkeypatch, tmp_path):
@@ -520,9 +521,11 @@ def test_the_command_line_resumes_and_streams_metrics(monkeypatch, tmp_path, fla
         raise Called
 
     monkeypatch.setattr(train_module, "train", fake_train)
+    monkeypatch.setattr(checkpoint, "steps", lambda folder: [10])  # --resume needs a checkpoint to find
     with pytest.raises(Called):
         cli.main(["--results-dir", str(tmp_path), "--num-generations", "100", *flags])
-    out = tmp_path / "point_maze_edocs_seed0"
+    out = Path(seen["config"].metrics_path).parent
+    assert out.parent == tmp_path and out.name.startswith("point_maze_edocs_seed0-")
     assert seen["resume"] == resume
     assert seen["config"].metrics_path == str(out / "metrics.jsonl")
     assert seen["config"].checkpoint_dir == (str(out / "checkpoints") if resume else None)

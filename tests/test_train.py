@@ -35,7 +35,12 @@ def test_train_returns_the_documented_result():
     assert m["best_reward"][-1] == pytest.approx(archive.rewards[archive.valid].max())
     assert m["archive_size"][-1] == archive.valid.sum()
     assert int(result.state.iteration) == iterations
-    assert "best_goal_distance" in m and "best_reached_goal" in m
+    assert "best_goal_distance" in m and "best_reached_goal" in m and "best_past_wall" in m
+    # Episodes and nominal steps are fixed by the config; live steps are at most the nominal.
+    per_iteration = config.num_selected * (config.generations_per_iteration * 2 * config.num_pairs + 1)
+    np.testing.assert_array_equal(m["episodes"], config.archive_size + per_iteration * np.arange(1, iterations + 1))
+    np.testing.assert_array_equal(m["nominal_env_steps"], m["episodes"] * config.episode_length)
+    assert np.all(m["env_steps"] <= m["nominal_env_steps"])
 
 
 def test_iterations_not_a_multiple_of_the_chunk_are_run_exactly():
@@ -82,6 +87,60 @@ def test_a_user_env_object_replaces_the_named_one():
     env = envs.make("four_peaks")
     result = edocs_jax.train(Config(**TINY, env="my_label"), env=env)
     assert result.metrics["best_reward"][-1] > 0  # four_peaks rewards are positive
+    assert result.config.env == "my_label"  # the user's own label is kept
+
+
+class OwnMaze:
+    """A user's env: point_maze's dynamics under another class, without task attributes."""
+
+    def __init__(self):
+        self.inner = envs.make("point_maze")
+        self.action_size = 2
+
+    def reset(self, key):
+        return self.inner.reset(key)
+
+    def step(self, state, action):
+        return self.inner.step(state, action)
+
+
+def test_runs_are_labelled_by_the_env_used_and_a_missing_threshold_is_not_guessed():
+    from edocs_jax.train import resolve
+
+    assert resolve(Config(), envs.make("four_peaks")).env == "four_peaks"  # not the default "point_maze"
+    with pytest.raises(ValueError, match="Config.insert_threshold = None is invalid for this env") as error:
+        resolve(Config(), OwnMaze())
+    assert "behaviour distance" in str(error.value)
+    bounded = OwnMaze()
+    bounded.descriptor_bounds = ((-1.0, -1.0), (1.0, 1.0))
+    with pytest.raises(ValueError, match="a twentieth of the env's smallest descriptor range, 0.1,"):
+        resolve(Config(), bounded)
+    config = resolve(Config(insert_threshold=0.1), OwnMaze())
+    assert config.env == "own_maze" and config.insert_threshold == 0.1
+
+
+def test_the_contract_never_reads_observation_size():
+    """On MJX envs Brax computes observation_size with an un-jitted reset (tens of seconds on a CPU)."""
+
+    class NoObservationSize(OwnMaze):
+        @property
+        def observation_size(self):
+            raise AssertionError("observation_size was read")
+
+    assert envs.check_contract(NoObservationSize()) == (2, 2, 2)
+
+
+def test_the_archive_plot_names_what_the_env_draws():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    for name in ("point_maze", "antwall"):
+        fig, ax = plt.subplots()
+        envs.make(name).draw(ax)
+        assert ax.get_legend_handles_labels()[1] == ["wall", "goal", "start"], name
+        plt.close(fig)
 
 
 class NoDescriptor:
