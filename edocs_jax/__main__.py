@@ -81,7 +81,8 @@ class Main:
     name: Optional[str] = None  # noqa: UP045 - tyro shows X | None and Optional alike
     """This run's results folder under --results-dir; default: <env>_<algo>_seed<seed>-<config hash>."""
     overwrite: bool = False
-    """Run again even if the results folder holds a finished run of this config, replacing its results."""
+    """Run again even if the results folder holds a finished run of this config, replacing its results
+    (a comparison run's finished results are reused: they would come out the same)."""
     compare: str = "auto"
     """A second algorithm run at the same budget, for the summary: an algorithm name, "none", or
     "auto" (Vanilla ES on the point maze, where it takes seconds; none elsewhere)."""
@@ -345,9 +346,9 @@ def run_one(
         config = config.replace(metrics_path=str(out / "metrics.jsonl"))
     resumable = bool(resume) and config.checkpoint_dir is not None and bool(checkpoint.steps(config.checkpoint_dir))
     if report.is_finished(out) and not resumable:
+        if not checkpoints:  # the comparison: the same config and seed give the same result, so it stands
+            return out, report.final_metrics(out), {}
         if not args.overwrite:
-            if not checkpoints:  # the comparison: its results stand, whatever the main run does
-                return out, report.final_metrics(out), {}
             raise UsageError(
                 f"{out}/ already holds the finished results of this run (the same config and seed give the same "
                 "result): pass --overwrite to run it again, or --name NAME to write another folder"

@@ -246,6 +246,14 @@ class Checkpointer:
     def read_meta(self, step: int) -> dict[str, Any]:
         """The ``meta`` item of a step; :class:`CheckpointError` if it cannot be read."""
         ocp = _orbax()
+        # A meta file that is not JSON is refused here, before orbax reads it: orbax's
+        # failing read leaves a file task behind that later calls into its closed event loop.
+        stored = self.directory / str(step) / "meta" / "metadata"
+        if stored.is_file():
+            try:
+                json.loads(stored.read_text())
+            except (OSError, UnicodeDecodeError, ValueError) as error:
+                raise self._unreadable(step, error) from error
         try:
             meta = self._manager.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
         except Exception as error:  # noqa: BLE001 - any failure means an unreadable checkpoint

@@ -115,9 +115,7 @@ def test_the_main_job_says_what_each_algorithm_reached_and_never_overwrites(tmp_
     assert cli.main([*argv, "--overwrite"]) == out
     assert (baseline / "metrics.json").stat().st_mtime_ns == before
     assert "Vanilla ES, at the same budget, " in capsys.readouterr().out
-    assert cli.main([*argv, "--name", "again", "--compare", "none"]) == tmp_path / "again"
-    np.testing.assert_array_equal(json.loads((tmp_path / "again" / "metrics.json").read_text())["best_reward"],
-                                  final["best_reward"])
+    np.testing.assert_array_equal(json.loads((out / "metrics.json").read_text())["best_reward"], final["best_reward"])
 
 
 def test_nothing_scary_on_the_screen():

@@ -102,7 +102,9 @@ class Killed(Exception):
 def test_a_killed_run_continues_from_its_checkpoint_with_the_same_result(tmp_path, monkeypatch, capsys):
     from edocs_jax import checkpoint, multi
 
-    plain = sweep.Sweep(algos=("vanilla_es",), seeds=(0, 1), quick=True, results_dir=tmp_path / "plain")
+    # The quick sweep's budget at tiny shapes: what is tested is the checkpointing, not the maze.
+    tiny = ("hidden_sizes=(8,)", "archive_size=8", "novelty_k=3", "episode_length=20", "num_pairs=8")
+    plain = sweep.Sweep(algos=("vanilla_es",), seeds=(0, 1), quick=True, set=tiny, results_dir=tmp_path / "plain")
     run = sweep.runs_of(plain)[0]
     reference = sweep.run_one(plain, run)
     s = dataclasses.replace(plain, results_dir=tmp_path / "ck", checkpoint_every=2)
