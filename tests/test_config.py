@@ -10,7 +10,7 @@ from edocs_jax.selection import ALGORITHMS, num_iterations
 @pytest.mark.parametrize(
     "changes,field,hint",
     [
-        (dict(num_selected=30, archive_size=20), "num_selected", "archive_size"),
+        (dict(num_selected=30, archive_size=20, num_generations=3000), "num_selected", "archive_size"),
         (dict(candidates_per_cluster=0), "candidates_per_cluster", ">= 1"),
         (dict(candidates_per_cluster=25, archive_size=20), "candidates_per_cluster", "archive_size"),
         (dict(num_generations=105, generations_per_iteration=10), "num_generations", "multiple"),

@@ -45,6 +45,9 @@ def make_archive(rewards, descriptors, valid=None, num_params=3):
 
 
 def make_ctx(**config):
+    # A budget of whole iterations for any K (the default's is for the main job's K = 5).
+    per_iteration = config.get("generations_per_iteration", 10) * config.get("num_selected", 5)
+    config.setdefault("num_generations", 10 * per_iteration)
     config = e.Config(**config)
     return types.SimpleNamespace(config=config, optimizer=es.make_optimizer(0.01), descriptor_size=2)
 
