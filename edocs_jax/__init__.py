@@ -1,13 +1,41 @@
 """edocs-jax: EDO-CS (Wang, Xue & Qian) and its baselines as one compiled JAX trainer.
 
 ``train(Config(...))`` runs an algorithm of :data:`ALGORITHMS` on an env of
-``envs.names()`` and returns a :class:`TrainResult`; :func:`train_seeds` runs several seeds vmapped in
+``edocs_jax.envs.names()`` and returns a :class:`TrainResult`; :func:`train_seeds` runs several seeds vmapped in
 one compiled program. The building blocks are public for
 users who compose their own algorithm: :func:`kmeans`, the archive (:mod:`archive`), the
 UCB bandit (:mod:`bandit`) and the ES step (:mod:`es`).
 """
 
-from edocs_jax import archive, bandit, es
+import importlib.util
+import sys
+from pathlib import Path
+
+
+def _mount_checkout_envs() -> None:
+    """Makes ``edocs_jax.envs`` the repository's top-level ``envs/`` folder when the package
+    runs from a checkout without an install (``PYTHONPATH`` = the repository root).
+
+    An install (editable or not) maps that folder to ``edocs_jax.envs`` itself
+    (pyproject.toml's ``package-dir``), and then this does nothing.
+    """
+    name = f"{__name__}.envs"
+    if name in sys.modules or importlib.util.find_spec(name) is not None:
+        return
+    folder = Path(__file__).resolve().parent.parent / "envs"
+    spec = importlib.util.spec_from_file_location(
+        name, folder / "__init__.py", submodule_search_locations=[str(folder)]
+    )
+    if spec is None or spec.loader is None:
+        raise ImportError(f"{name}: no package at {folder}, and none installed")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+
+
+_mount_checkout_envs()
+
+from edocs_jax import archive, bandit, envs, es
 from edocs_jax.config import Config
 from edocs_jax.kmeans import kmeans
 from edocs_jax.multi import SeedsResult, train_seeds
@@ -22,6 +50,7 @@ __all__ = [
     "TrainResult",
     "archive",
     "bandit",
+    "envs",
     "es",
     "kmeans",
     "train",

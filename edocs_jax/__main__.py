@@ -124,8 +124,8 @@ def field_docs(cls: type) -> dict[str, str]:
 
 def choices() -> dict[str, tuple[str, ...]]:
     """The valid values of the Config fields that take a name (read when the parser is built,
-    so envs registered with ``envs.register`` are among them)."""
-    import envs
+    so envs registered with ``edocs_jax.envs.register`` are among them)."""
+    from edocs_jax import envs
     from edocs_jax.selection import ALGORITHMS
 
     return {

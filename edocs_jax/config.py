@@ -2,7 +2,7 @@
 
 Names follow the paper's symbols (Algorithm 1, Eq. 2, Eq. 7, Tables 3-4). Fields that
 depend on the task (episode length, insertion threshold, behaviour characterization)
-default to ``None``, meaning "the env's own default" (see :mod:`envs.base`); ``train``
+default to ``None``, meaning "the env's own default" (see :mod:`edocs_jax.envs.base`); ``train``
 resolves them and returns the resolved config in its result.
 
 Every value is checked at construction; a bad one raises ``ValueError`` naming the field
@@ -17,7 +17,7 @@ import math
 import os
 from typing import Any
 
-from envs.base import BEHAVIORS, PHYSICS_BACKENDS
+from edocs_jax.envs.base import BEHAVIORS, PHYSICS_BACKENDS
 
 SHAPINGS = ("centered_ranks", "none")
 BUDGETS = ("run", "slot")
@@ -48,8 +48,8 @@ class Config:
 
     # -- the task and the algorithm --
     env: str = "point_maze"
-    """Environment name (``envs.names()``). With an env object passed to ``train``, the run is
-    labelled by that env (``envs.label``) unless this is a label of the user's own."""
+    """Environment name (``edocs_jax.envs.names()``). With an env object passed to ``train``, the
+    run is labelled by that env (``edocs_jax.envs.label``) unless this is a label of the user's own."""
     algo: str = "edocs"
     """Algorithm name (``edocs_jax.ALGORITHMS``)."""
     seed: int = 0
@@ -121,9 +121,9 @@ class Config:
 
     # -- the physics --
     backend: str | None = None
-    """Physics of the MJX tasks (``envs.PHYSICS_BACKENDS``): "mjx" (MJX-JAX), "mjx_warp"
-    (MJX's Warp implementation: NVIDIA GPUs, ``pip install "edocs-jax[warp]"``; ``envs.warp``),
-    or Brax's "generalized", "positional", "spring"; None: ``envs.default_backend()``. The
+    """Physics of the MJX tasks (``edocs_jax.envs.PHYSICS_BACKENDS``): "mjx" (MJX-JAX), "mjx_warp"
+    (MJX's Warp implementation: NVIDIA GPUs, ``pip install "edocs-jax[warp]"``; ``edocs_jax.envs.warp``),
+    or Brax's "generalized", "positional", "spring"; None: ``edocs_jax.envs.default_backend()``. The
     tiny point-mass tasks have no physics engine and take None only."""
 
     # -- the policy and its episodes --

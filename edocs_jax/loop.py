@@ -29,9 +29,9 @@ from edocs_jax import bandit as bandit_lib
 from edocs_jax import es
 from edocs_jax import sharding as sharding_lib
 from edocs_jax.config import Config
+from edocs_jax.envs.base import TaskSpec
 from edocs_jax.policy import ObsStats, Policy
 from edocs_jax.rollout import Episodes, action_descriptors, run_episodes
-from envs.base import TaskSpec
 
 
 @dataclasses.dataclass(frozen=True)

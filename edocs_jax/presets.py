@@ -31,8 +31,8 @@ Not given by the paper (DESIGN.md's defaults, from DvD-ES, NSR-ES and ME-ES):
 - the policy, fitness shaping, observation normalisation, bandit constant and
   evaluation episodes are :class:`~edocs_jax.config.Config`'s defaults (a 32×32 tanh
   MLP, centered ranks, running mean/std, c = 1 on gains scaled to [-1, 1], one episode);
-- the insertion threshold is the env's own (``envs.task_spec``): 0.5 m for final
-  positions, 0.05 RMS per action for the action characterization (``envs.locomotion``).
+- the insertion threshold is the env's own (``edocs_jax.envs.task_spec``): 0.5 m for final
+  positions, 0.05 RMS per action for the action characterization (``edocs_jax.envs.locomotion``).
 
 The single-direction test tasks (``halfcheetah_fwd``, ``ant_bwd``, ...) get the values of
 their robot's FwdBwd task, for users who train on one direction.

@@ -83,7 +83,7 @@ def save_replays(
 ) -> list[pathlib.Path]:
     """Saves the ``k`` best archive policies of ``result`` (a ``TrainResult``) as HTML replays.
 
-    ``env``: the env the run trained on (default: ``envs.make(result.config.env)``); the
+    ``env``: the env the run trained on (default: ``edocs_jax.envs.make(result.config.env)``); the
     policy network is rebuilt as ``train`` built it. Each policy runs one episode from the
     reset key ``jax.random.key(seed)`` for ``episode_length`` steps (default: the run's).
     Files are named ``<prefix>_rank<r>_slot<s>.html`` (prefix: the env name) under

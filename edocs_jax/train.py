@@ -25,9 +25,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-import envs
 from edocs_jax import checkpoint as checkpoint_lib
-from edocs_jax import es, selection
+from edocs_jax import envs, es, selection
 from edocs_jax import sharding as sharding_lib
 from edocs_jax.archive import Archive
 from edocs_jax.config import Config
@@ -63,7 +62,7 @@ class TrainResult:
 
 def resolve(config: Config, env: Any) -> Config:
     """Fills the task-dependent ``None`` fields from the env's defaults, and labels the run
-    by the env used (``envs.label``).
+    by the env used (``edocs_jax.envs.label``).
 
     The env's insertion threshold is in the units of its own behaviour characterization,
     so a config that picks another characterization must give its threshold too.
@@ -91,7 +90,7 @@ def resolve(config: Config, env: Any) -> Config:
 def make_env(config: Config, num_seeds: int = 1) -> Any:
     """``config.env`` on ``config.backend``'s physics. MJX-Warp's contact pool is sized for
     the largest batch the run steps at once: every seed's perturbation rollouts, evaluation
-    or warm-up episodes (``envs.warp``)."""
+    or warm-up episodes (``edocs_jax.envs.warp``)."""
     envs.check_name(config.env)
     if config.env not in envs.PHYSICS_TASKS:
         if config.backend is not None:
@@ -175,7 +174,7 @@ def train(
 ) -> TrainResult:
     """Runs ``config`` to the end and returns the archive, per-iteration metrics and state.
 
-    ``env``: any Brax env following the contract of :mod:`envs.base`; it replaces the one
+    ``env``: any Brax env following the contract of :mod:`edocs_jax.envs.base`; it replaces the one
     named by ``config.env``. ``resume``: with ``config.checkpoint_dir`` set, True continues
     from the latest checkpoint there (a missing one is an error), "auto" continues if there
     is one and starts afresh otherwise (for jobs that are restarted after preemption), and

@@ -1,6 +1,6 @@
-"""Environments of edocs-jax, by name: ``envs.make(name, **options)``.
+"""Environments of edocs-jax, by name: ``edocs_jax.envs.make(name, **options)``.
 
-Every env keeps the contract of :mod:`envs.base` (a Brax ``Env`` whose
+Every env keeps the contract of :mod:`edocs_jax.envs.base` (a Brax ``Env`` whose
 ``State.info["descriptor"]`` is the behaviour descriptor). Factories are named by
 ``"module:attribute"`` and imported on first use, so the tiny pure-jnp tasks do not pay
 for importing MuJoCo.
@@ -12,8 +12,8 @@ import importlib
 from collections.abc import Callable
 from typing import Any
 
-from envs import quiet
-from envs.base import (
+from edocs_jax.envs import quiet
+from edocs_jax.envs.base import (
     BEHAVIORS,
     CONTRACT,
     PHYSICS_BACKENDS,
@@ -31,19 +31,19 @@ quiet.install()
 
 # name -> "module:factory"; the factory takes the options of make() as keywords.
 _REGISTRY: dict[str, str] = {
-    "point_maze": "envs.point:PointMaze",
-    "four_peaks": "envs.point:FourPeaks",
-    "antwall": "envs.antwall:AntWall",
-    "halfcheetah_fwdbwd": "envs.locomotion:halfcheetah_fwdbwd",
-    "halfcheetah_fwd": "envs.locomotion:halfcheetah_fwd",
-    "halfcheetah_bwd": "envs.locomotion:halfcheetah_bwd",
-    "ant_fwdbwd": "envs.locomotion:ant_fwdbwd",
-    "ant_fwd": "envs.locomotion:ant_fwd",
-    "ant_bwd": "envs.locomotion:ant_bwd",
-    "hopper": "envs.locomotion:hopper",
-    "walker2d": "envs.locomotion:walker2d",
-    "ant": "envs.locomotion:ant",
-    "humanoid": "envs.locomotion:humanoid",
+    "point_maze": "edocs_jax.envs.point:PointMaze",
+    "four_peaks": "edocs_jax.envs.point:FourPeaks",
+    "antwall": "edocs_jax.envs.antwall:AntWall",
+    "halfcheetah_fwdbwd": "edocs_jax.envs.locomotion:halfcheetah_fwdbwd",
+    "halfcheetah_fwd": "edocs_jax.envs.locomotion:halfcheetah_fwd",
+    "halfcheetah_bwd": "edocs_jax.envs.locomotion:halfcheetah_bwd",
+    "ant_fwdbwd": "edocs_jax.envs.locomotion:ant_fwdbwd",
+    "ant_fwd": "edocs_jax.envs.locomotion:ant_fwd",
+    "ant_bwd": "edocs_jax.envs.locomotion:ant_bwd",
+    "hopper": "edocs_jax.envs.locomotion:hopper",
+    "walker2d": "edocs_jax.envs.locomotion:walker2d",
+    "ant": "edocs_jax.envs.locomotion:ant",
+    "humanoid": "edocs_jax.envs.locomotion:humanoid",
 }
 
 
@@ -66,7 +66,9 @@ def check_name(name: str) -> None:
 
 
 # The tasks simulated by a physics engine, which take ``backend=`` (the point masses do not).
-PHYSICS_TASKS = frozenset(name for name, factory in _REGISTRY.items() if not factory.startswith("envs.point:"))
+PHYSICS_TASKS = frozenset(
+    name for name, factory in _REGISTRY.items() if not factory.startswith("edocs_jax.envs.point:")
+)
 
 
 def default_backend() -> str:
@@ -78,12 +80,12 @@ def make(name: str, **options: Any) -> Any:
     """Builds the env registered as ``name`` with the given options.
 
     ``backend="mjx_warp"`` builds the MJX task and steps it on MJX's Warp implementation
-    (:mod:`envs.warp`); it takes ``max_worlds``, the largest batch stepped at once (default
+    (:mod:`edocs_jax.envs.warp`); it takes ``max_worlds``, the largest batch stepped at once (default
     1 024), and ``allow_cpu`` (tests).
     """
     check_name(name)
     if options.get("backend") == WARP_BACKEND:
-        from envs import warp
+        from edocs_jax.envs import warp
 
         quiet.want_warp()  # MuJoCo's Warp import messages matter now: let them through
         max_worlds = options.pop("max_worlds", 1024)

@@ -36,11 +36,10 @@ import mujoco
 from brax import base
 from brax.envs.base import PipelineEnv, State
 from brax.io import mjcf
+from edocs_jax.envs import quiet
+from edocs_jax.envs.base import EpisodeMetric
+from edocs_jax.envs.locomotion import BACKENDS, check_backend
 from etils import epath
-
-from envs import quiet
-from envs.base import EpisodeMetric
-from envs.locomotion import BACKENDS, check_backend
 
 ASSET = epath.Path(__file__).parent / "assets" / "antwall.xml"
 

@@ -21,7 +21,7 @@ keeps the contract can be trained on.
 - ``insert_threshold`` (float): the default archive insertion distance, in descriptor units.
   There is no default: a run on an env without one must set ``Config.insert_threshold``
   (the trainer refuses to guess; see :func:`missing_threshold_message`).
-- ``name`` (str): the env's label for runs and results folders; ``envs.make`` sets it to
+- ``name`` (str): the env's label for runs and results folders; ``edocs_jax.envs.make`` sets it to
   the registered name, and without one the class name is used (:func:`label`).
 - ``descriptor_bounds`` ((low, high) tuples): the region the final-state descriptors live
   in, for grids (CVT-ES, ME-ES) and plots.
@@ -41,7 +41,7 @@ import jax
 
 BEHAVIORS = ("final_state", "action")
 # The physics the MJX tasks can be stepped on: MJX-JAX, MJX's Warp implementation
-# (``envs.warp``), and Brax's own pipelines.
+# (``edocs_jax.envs.warp``), and Brax's own pipelines.
 WARP_BACKEND = "mjx_warp"
 PHYSICS_BACKENDS = ("mjx", WARP_BACKEND, "generalized", "positional", "spring")
 
@@ -212,7 +212,7 @@ def _check_task_attributes(env: Any, state: Any, stepped: Any, descriptor_size: 
     try:
         spec = task_spec(env)
     except Exception as error:  # noqa: BLE001 - a malformed attribute
-        raise ValueError(f"the env's task attributes could not be read ({error}); see envs.base") from error
+        raise ValueError(f"the env's task attributes could not be read ({error}); see edocs_jax.envs.base") from error
     if spec.episode_length < 1:
         raise ValueError(f"env.episode_length is {spec.episode_length}, expected an integer >= 1")
     if spec.behavior not in BEHAVIORS:

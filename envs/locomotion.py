@@ -8,7 +8,7 @@ choice (``backend="mjx"`` by default; Brax's ``generalized``, ``positional`` and
   (the final-state behaviour characterization reads it at the end of the episode),
   from Brax's body transforms ``pipeline_state.x`` as Brax's own rewards read them (on
   MJX they trail the joint positions ``q`` by one physics substep);
-- carries the task facts that :func:`envs.task_spec` reads: ``episode_length``,
+- carries the task facts that :func:`edocs_jax.envs.task_spec` reads: ``episode_length``,
   ``behavior``, ``insert_threshold``, ``descriptor_bounds`` and ``eval_metrics``.
 
 Tasks:
@@ -50,9 +50,8 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 from brax.envs.base import Env, State, Wrapper
-
-from envs import quiet
-from envs.base import BEHAVIORS, EpisodeMetric
+from edocs_jax.envs import quiet
+from edocs_jax.envs.base import BEHAVIORS, EpisodeMetric
 
 BACKENDS = ("mjx", "generalized", "positional", "spring")
 POSITION_THRESHOLD = 0.5
@@ -88,7 +87,7 @@ def torso_xy(pipeline_state: Any) -> jax.Array:
 
 
 class Task(Wrapper):
-    """A Brax env with the descriptor of :mod:`envs.base` and the task's facts.
+    """A Brax env with the descriptor of :mod:`edocs_jax.envs.base` and the task's facts.
 
     ``State.info["descriptor"]`` is the torso's (x, y), set after every reset and step.
     """

@@ -34,7 +34,7 @@ _warp_wanted = False
 
 
 def want_warp() -> None:
-    """Called by the MJX-Warp backend (``envs.make(..., backend="mjx_warp")``): from now on
+    """Called by the MJX-Warp backend (``edocs_jax.envs.make(..., backend="mjx_warp")``): from now on
     MuJoCo's Warp import messages reach the screen (if ``mujoco.mjx`` is not imported yet)."""
     global _warp_wanted
     _warp_wanted = True

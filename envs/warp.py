@@ -1,4 +1,4 @@
-"""MJX's Warp implementation as the physics of the MJX tasks: ``envs.make(name, backend="mjx_warp")``.
+"""MJX's Warp implementation as the physics of the MJX tasks: ``edocs_jax.envs.make(name, backend="mjx_warp")``.
 
 mujoco-mjx ships two implementations of the same physics behind one API: MJX-JAX (XLA
 kernels; Brax's ``backend="mjx"``) and MJX-Warp (``mjx.put_model(m, impl="warp")``), written
@@ -38,8 +38,7 @@ from typing import Any
 
 import jax
 import numpy as np
-
-from envs.base import WARP_BACKEND
+from edocs_jax.envs.base import WARP_BACKEND
 
 # mujoco.mjx and brax are imported where used: importing mujoco.mjx without warp-lang prints
 # an import error of its own, and check_warp must be the one to speak.

@@ -56,8 +56,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-import envs  # noqa: E402
 from edocs_jax import archive as archive_lib  # noqa: E402
+from edocs_jax import envs  # noqa: E402
 from edocs_jax.config import Config  # noqa: E402
 from edocs_jax.loop import total_steps, warm_up  # noqa: E402
 from edocs_jax.policy import ObsStats, make_policy  # noqa: E402

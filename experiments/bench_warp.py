@@ -36,12 +36,14 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
 from bench import measure_rollout, measure_training, obs_size_of  # noqa: E402
+from edocs_jax.envs import warp  # noqa: E402
 
-import envs  # noqa: E402
-from edocs_jax import Config  # noqa: E402
+from edocs_jax import (
+    Config,  # noqa: E402
+    envs,  # noqa: E402
+)
 from edocs_jax.policy import ObsStats, make_policy  # noqa: E402
 from edocs_jax.rollout import run_episodes  # noqa: E402
-from envs import warp  # noqa: E402
 
 SECTIONS = ("agreement", "speed", "edocs")
 FULL = dict(policies=64, batches=(200, 1000, 6000, 5), other_batch=1000, other_length=200, reps=3, seeds=1)

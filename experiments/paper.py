@@ -334,7 +334,7 @@ def best_policies(result: Any) -> list[dict[str, Any]]:
 
 
 def record(entry: Entry, config: Config, result: Any, known: dict[str, Any], snapshots: list | None) -> dict:
-    import envs
+    from edocs_jax import envs
 
     spec = envs.task_spec(envs.make(entry.env))
     per_seed = [scalar_metrics({k: v[i] for k, v in result.metrics.items()}) for i in range(len(result.seeds))]
@@ -474,8 +474,7 @@ def figure4(record: dict[str, Any], path: Path, seed_index: int = 0) -> bool:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    import envs
-    from edocs_jax import kmeans
+    from edocs_jax import envs, kmeans
 
     snapshots = record.get("snapshots") or []
     if len(snapshots) < 4:

@@ -53,7 +53,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-import envs  # noqa: E402
+from edocs_jax import envs  # noqa: E402
 from edocs_jax.checkpoint import RESUMABLE_FIELDS, CheckpointError  # noqa: E402
 from edocs_jax.config import Config  # noqa: E402
 from edocs_jax.multi import train_seeds  # noqa: E402
@@ -79,7 +79,7 @@ class Sweep:
     algos: tuple[str, ...] = tuple(sorted(ALGORITHMS))
     """Algorithm names (``edocs_jax.ALGORITHMS``)."""
     envs: tuple[str, ...] = ("point_maze",)
-    """Environment names (``envs.names()``)."""
+    """Environment names (``edocs_jax.envs.names()``)."""
     seeds: tuple[int, ...] = PAPER_SEEDS
     """Seeds of every run (the paper's: 2016-2021)."""
     preset: Literal["default", "paper"] = "default"

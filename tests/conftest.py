@@ -28,4 +28,4 @@ if _cache:
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
-import envs  # noqa: E402, F401 - first, so that MuJoCo's Warp import lines stay quiet in tests too
+from edocs_jax import envs  # noqa: E402, F401 - first, so that MuJoCo's Warp import lines stay quiet in tests too

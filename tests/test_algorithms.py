@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 import edocs_jax as e
-import envs
+from edocs_jax import envs
 from edocs_jax.multi import train_seeds
 from edocs_jax.selection import ALGORITHMS
 

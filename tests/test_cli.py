@@ -13,8 +13,7 @@ import numpy as np
 import pytest
 
 import edocs_jax.__main__ as cli
-import envs
-from edocs_jax import Config
+from edocs_jax import Config, envs
 from edocs_jax.train import resolve
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -15,13 +15,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from edocs_jax.envs.base import BEHAVIORS
 
-import envs
-from edocs_jax import Config
+from edocs_jax import Config, envs
 from edocs_jax.policy import ObsStats, make_policy
 from edocs_jax.presets import PAPER_TASKS, paper_config, tasks
 from edocs_jax.rollout import action_descriptors, run_episodes
-from envs.base import BEHAVIORS
 
 PAPER_ENVS = (
     "antwall",
@@ -156,7 +155,7 @@ def test_contract_and_task_facts(name):
 
 
 def test_action_threshold_is_005_rms_per_action():
-    from envs.locomotion import action_threshold
+    from edocs_jax.envs.locomotion import action_threshold
 
     env = make("hopper")
     assert envs.task_spec(env).insert_threshold == pytest.approx(0.05 * np.sqrt(20 * env.action_size))

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import envs
+from edocs_jax import envs
 
 _path = Path(__file__).parents[1] / "experiments" / "paper.py"
 _spec = importlib.util.spec_from_file_location("paper", _path)

@@ -4,10 +4,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from edocs_jax.envs import make
 
 from edocs_jax.policy import OBS_CLIP, ObsStats, make_policy
 from edocs_jax.rollout import run_episodes
-from envs import make
 
 
 def merge_batches(stats: ObsStats, batches: np.ndarray) -> ObsStats:

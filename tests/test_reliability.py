@@ -25,8 +25,7 @@ import numpy as np
 import pytest
 
 import edocs_jax
-import envs
-from edocs_jax import Config, checkpoint, es
+from edocs_jax import Config, checkpoint, envs, es
 from edocs_jax.checkpoint import CheckpointError
 from edocs_jax.train import ProgressBar, build
 

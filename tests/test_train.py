@@ -7,8 +7,7 @@ import numpy as np
 import pytest
 
 import edocs_jax
-import envs
-from edocs_jax import Config
+from edocs_jax import Config, envs
 
 TINY = dict(num_generations=60, generations_per_iteration=5, num_pairs=8, archive_size=8, novelty_k=3,
             num_selected=3, episode_length=20, hidden_sizes=(8,), log_every=2, quiet=True)

@@ -1,4 +1,4 @@
-"""The MJX-Warp backend (envs.warp): how it is chosen, sized and refused, on the CPU.
+"""The MJX-Warp backend (edocs_jax.envs.warp): how it is chosen, sized and refused, on the CPU.
 
 The Warp rollout itself is measured on the GPU (experiments/bench_warp.py, whose agreement
 figures are in BENCHMARKS.md); the slow test here checks it against MJX-JAX on the CPU,
@@ -9,12 +9,11 @@ from __future__ import annotations
 import jax
 import numpy as np
 import pytest
+from edocs_jax.envs import warp
 
 import edocs_jax
-import envs
-from edocs_jax import Config
+from edocs_jax import Config, envs
 from edocs_jax.train import make_env
-from envs import warp
 
 
 def test_missing_warp_lang_is_a_clear_error_naming_the_extra(monkeypatch):
@@ -68,7 +67,7 @@ def test_warp_and_jax_physics_agree_with_a_converged_solver_on_the_cpu():
     """With the solver converged (50 Newton iterations), both implementations step the same
     physics: the returns and final positions of random action sequences agree to float32
     rounding (with the tasks' single iteration they part within steps; module docstring of
-    envs.warp)."""
+    edocs_jax.envs.warp)."""
     batch, steps = 4, 5
 
     def converged(env):

@@ -215,7 +215,7 @@ def behaviour_bounds(ctx: Context, algorithm: str) -> tuple[jax.Array, jax.Array
     if bounds is None:
         raise ValueError(
             f"{algorithm} lays a grid over the behaviour space and needs its bounds: the env "
-            f"{ctx.config.env!r} has no descriptor_bounds attribute ((low, high) tuples, see envs.base)"
+            f"{ctx.config.env!r} has no descriptor_bounds attribute ((low, high) tuples, see edocs_jax.envs.base)"
         )
     low, high = (jnp.asarray(b, jnp.float32).reshape(-1) for b in bounds)
     if low.shape != (d,) or high.shape != (d,):
