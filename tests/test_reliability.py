@@ -27,7 +27,8 @@ import pytest
 import edocs_jax
 from edocs_jax import Config, checkpoint, envs, es
 from edocs_jax.checkpoint import CheckpointError
-from edocs_jax.train import ProgressBar, build
+from edocs_jax.metrics import ProgressBar
+from edocs_jax.train import build
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = dict(num_generations=120, generations_per_iteration=5, num_pairs=8, archive_size=8, novelty_k=3,
@@ -494,7 +495,7 @@ def test_tensorboard_without_its_package_is_a_clear_error(monkeypatch, tmp_path)
 
 
 def test_metrics_lines_are_json_with_null_for_non_finite():
-    from edocs_jax.train import metrics_lines
+    from edocs_jax.metrics import metrics_lines
 
     text = metrics_lines({"iteration": np.array([1, 2]), "best_reward": np.array([np.nan, 1.0]),
                           "lambdas": np.array([[0.0, 0.5], [0.5, 0.5]])})
