@@ -44,6 +44,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from edocs_jax.report import to_jsonable
+
 FORMAT = 1
 
 RESUMABLE_FIELDS = frozenset(
@@ -84,8 +86,6 @@ def run_signature(ctx: Any) -> dict[str, Any]:
     ``ctx`` is the run's :class:`~edocs_jax.loop.Context`; its config is the resolved one
     (env defaults filled in), so a change of an env default is caught too.
     """
-    from edocs_jax.report import to_jsonable
-
     config = {
         field.name: to_jsonable(getattr(ctx.config, field.name))
         for field in dataclasses.fields(ctx.config)

@@ -17,11 +17,29 @@ import math
 import os
 from typing import Any
 
+from edocs_jax import presets
 from edocs_jax.envs.base import BEHAVIORS, PHYSICS_BACKENDS
 
 SHAPINGS = ("centered_ranks", "none")
 BUDGETS = ("run", "slot")
 CLUSTERINGS = ("kmeans", "ward", "spectral", "birch")
+
+ALGORITHM_ABLATIONS: dict[str, tuple[str, ...]] = {
+    "edocs": ("fixed_lambda", "clustering"),
+    "vanilla_es": (),
+    "nsr_es": (),
+    "cvt_es": (),
+    "me_es": (),
+    "dvd_es": ("fixed_lambda",),
+    "qd_rl": (),
+    "edo_dos_pair": ("fixed_lambda",),
+    "edo_dos_det": ("fixed_lambda",),
+}
+"""The valid ``algo`` names, each with the ablations of Appendix A.2 (``fixed_lambda``,
+``clustering``) that the algorithm honours. The algorithms themselves
+(``edocs_jax.selection.ALGORITHMS``, registered under these names) read a Config, so their
+names and capabilities are listed here, below them, and a Config is checked at
+construction without importing them; a new algorithm is an entry in both."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -51,7 +69,7 @@ class Config:
     """Environment name (``edocs_jax.envs.names()``). With an env object passed to ``train``, the
     run is labelled by that env (``edocs_jax.envs.label``) unless this is a label of the user's own."""
     algo: str = "edocs"
-    """Algorithm name (``edocs_jax.ALGORITHMS``)."""
+    """Algorithm name (``edocs_jax.ALGORITHMS``; the valid names: :data:`ALGORITHM_ABLATIONS`)."""
     seed: int = 0
     """PRNG seed; the same config and seed give the same result."""
 
@@ -172,10 +190,23 @@ class Config:
 
     @classmethod
     def paper(cls, env: str, **overrides: Any) -> Config:
-        """The paper's settings for ``env`` (Tables 3-4, §4), with ``overrides``: see :mod:`edocs_jax.presets`."""
-        from edocs_jax.presets import paper_config  # late: presets imports this module
+        """The paper's settings for ``env`` (Tables 3-4, §4; :mod:`edocs_jax.presets`), with ``overrides``.
 
-        return paper_config(env, **overrides)
+        Raises ``ValueError`` for a task without a preset, for an unknown field, and when
+        ``behavior`` is overridden without an ``insert_threshold`` (the env's default
+        threshold is in the units of its own characterization).
+        """
+        settings = presets.paper_settings(env)
+        unknown = sorted(set(overrides) - {f.name for f in dataclasses.fields(cls)})
+        if unknown:
+            raise ValueError(f"unknown Config field(s) {', '.join(unknown)} in the overrides of Config.paper")
+        behavior = overrides.get("behavior", settings["behavior"])
+        if behavior != settings["behavior"] and overrides.get("insert_threshold") is None:
+            raise ValueError(
+                f"Config.behavior = {behavior!r} overrides the paper's {settings['behavior']!r} for {env!r}: "
+                "pass insert_threshold too (the env's default is in the units of its own characterization)"
+            )
+        return cls(**{**settings, **overrides})
 
     @property
     def total_generations(self) -> int:
@@ -205,11 +236,12 @@ def _positive_float(config: Config, field: str) -> None:
 
 def validate(config: Config) -> None:
     """Raises ``ValueError`` naming the first invalid field and its valid range."""
-    from edocs_jax.selection import ALGORITHMS  # late: the registry imports this module
-
     _require(isinstance(config.env, str) and bool(config.env), "env", config.env, "must be a non-empty env name")
     _require(
-        config.algo in ALGORITHMS, "algo", config.algo, f"must be one of {', '.join(sorted(ALGORITHMS))}"
+        config.algo in ALGORITHM_ABLATIONS,
+        "algo",
+        config.algo,
+        f"must be one of {', '.join(sorted(ALGORITHM_ABLATIONS))}",
     )
     # jax.random.key keeps 32 bits of the seed: larger ones would repeat smaller ones' runs.
     _require(_is_int(config.seed) and 0 <= config.seed < 2**32, "seed", config.seed, "must be an integer in [0, 2**32)")
@@ -310,11 +342,11 @@ def validate(config: Config) -> None:
         config.backend,
         f"must be None (the default physics) or one of {PHYSICS_BACKENDS}",
     )
-    _validate_ablations(config, ALGORITHMS)
+    _validate_ablations(config)
     _validate_running(config)
 
 
-def _validate_ablations(config: Config, algorithms: dict[str, Any]) -> None:
+def _validate_ablations(config: Config) -> None:
     """The ablations of Appendix A.2: valid values, and only for algorithms that honour them."""
     if config.fixed_lambda is not None:
         lam = config.fixed_lambda
@@ -328,8 +360,8 @@ def _validate_ablations(config: Config, algorithms: dict[str, Any]) -> None:
         config.clustering in CLUSTERINGS, "clustering", config.clustering, f"must be one of {CLUSTERINGS}"
     )
     for field, unset in (("fixed_lambda", None), ("clustering", "kmeans")):
-        if getattr(config, field) != unset and field not in algorithms[config.algo].ablations:
-            users = sorted(name for name, a in algorithms.items() if field in a.ablations)
+        if getattr(config, field) != unset and field not in ALGORITHM_ABLATIONS[config.algo]:
+            users = sorted(name for name, ablations in ALGORITHM_ABLATIONS.items() if field in ablations)
             _require(
                 False,
                 field,

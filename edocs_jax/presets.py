@@ -1,4 +1,6 @@
-"""The paper's settings per task: ``paper_config(env_name, **overrides)``, also ``Config.paper``.
+"""The paper's settings per task as Config fields: ``paper_settings(env_name)``.
+
+``Config.paper(env_name, **overrides)`` builds the Config from them.
 
 From the paper (§4 and Appendix A.1, Tables 3 and 4), for every algorithm alike:
 
@@ -45,8 +47,6 @@ env's default threshold is in the units of the task's own characterization.
 from __future__ import annotations
 
 from typing import Any
-
-from edocs_jax.config import Config
 
 # K, M, the bandit's arms and the budget, the same for every task (§4).
 COMMON: dict[str, Any] = {
@@ -106,22 +106,3 @@ def paper_settings(env_name: str) -> dict[str, Any]:
         "episode_length": episode_length,
         "behavior": behavior,
     }
-
-
-def paper_config(env_name: str, **overrides: Any) -> Config:
-    """The paper's Config for ``env_name`` (Tables 3-4 and DESIGN.md's defaults), with ``overrides``.
-
-    Raises ``ValueError`` for a task without a preset, for an unknown field, and when
-    ``behavior`` is overridden without an ``insert_threshold`` (module docstring).
-    """
-    settings = paper_settings(env_name)
-    unknown = sorted(set(overrides) - {f.name for f in Config.__dataclass_fields__.values()})
-    if unknown:
-        raise ValueError(f"unknown Config field(s) {', '.join(unknown)} in the overrides of paper_config")
-    behavior = overrides.get("behavior", settings["behavior"])
-    if behavior != settings["behavior"] and overrides.get("insert_threshold") is None:
-        raise ValueError(
-            f"Config.behavior = {behavior!r} overrides the paper's {settings['behavior']!r} for {env_name!r}: "
-            "pass insert_threshold too (the env's default is in the units of its own characterization)"
-        )
-    return Config(**{**settings, **overrides})

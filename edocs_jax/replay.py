@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from edocs_jax.policy import ObsStats, Policy
+from edocs_jax.train import build
 
 
 def best_slots(archive: Any, k: int) -> np.ndarray:
@@ -89,9 +90,7 @@ def save_replays(
     Files are named ``<prefix>_rank<r>_slot<s>.html`` (prefix: the env name) under
     ``directory``; returns their paths, best policy first.
     """
-    from brax.io import html
-
-    from edocs_jax.train import build
+    from brax.io import html  # only here: importing Brax's renderer is slow
 
     ctx, _ = build(result.config, env)
     if getattr(ctx.env, "sys", None) is None:

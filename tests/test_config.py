@@ -90,3 +90,20 @@ def test_a_budget_that_is_not_whole_iterations_is_refused():
     assert per_slot.total_generations == 5 * 3010  # whole iterations of T' = 10 per slot
     with pytest.raises(ValueError, match="budget_per"):
         Config(budget_per="episode")
+
+
+def test_config_knows_every_registered_algorithm_and_no_other():
+    from edocs_jax.config import ALGORITHM_ABLATIONS
+
+    assert set(ALGORITHM_ABLATIONS) == set(edocs_jax.ALGORITHMS)
+    assert edocs_jax.ALGORITHMS["edocs"].ablations == ("fixed_lambda", "clustering")
+    with pytest.raises(ValueError, match="Config.clustering.*it applies to edocs$"):
+        Config(algo="dvd_es", clustering="ward")
+
+
+def test_paper_refuses_unknown_fields_and_a_behavior_without_its_threshold():
+    with pytest.raises(ValueError, match="unknown Config field.*sigmaa"):
+        Config.paper("antwall", sigmaa=0.1)
+    with pytest.raises(ValueError, match="insert_threshold"):
+        Config.paper("hopper", behavior="final_state")
+    assert Config.paper("hopper", behavior="final_state", insert_threshold=0.5).behavior == "final_state"

@@ -19,7 +19,7 @@ from edocs_jax.envs.base import BEHAVIORS
 
 from edocs_jax import Config, envs
 from edocs_jax.policy import ObsStats, make_policy
-from edocs_jax.presets import PAPER_TASKS, paper_config, tasks
+from edocs_jax.presets import PAPER_TASKS, paper_settings, tasks
 from edocs_jax.rollout import action_descriptors, run_episodes
 
 PAPER_ENVS = (
@@ -313,7 +313,7 @@ def test_paper_presets():
     assert set(PAPER_TASKS) == set(expected) and set(PAPER_ENVS) == set(tasks())
     for name, (l, t_prime, sigma, eta) in expected.items():
         config = Config.paper(name)
-        assert config == paper_config(name)
+        assert config == Config(**paper_settings(name))
         assert (config.archive_size, config.generations_per_iteration, config.sigma, config.learning_rate) == (
             l,
             t_prime,

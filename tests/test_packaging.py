@@ -41,3 +41,52 @@ def test_an_install_maps_the_envs_folder_into_the_package_and_claims_no_top_leve
     assert all(p == "edocs_jax" or p.startswith("edocs_jax.") for p in setuptools["packages"])
     assert "edocs_jax.envs" in setuptools["packages"]
     assert "assets/*.xml" in setuptools["package-data"]["edocs_jax.envs"]
+
+
+def _package_imports(path: Path, modules: set[str]) -> set[str]:
+    """The modules of ``modules`` that the file at ``path`` imports, anywhere in its code.
+
+    ``from package import submodule`` depends on the submodule, not on the package's
+    ``__init__`` (which Python has already started when a submodule runs).
+    """
+    import ast
+
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found |= {alias.name for alias in node.names}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names = {f"{node.module}.{alias.name}" for alias in node.names}
+            found |= (names & modules) or {node.module}
+    return found & modules
+
+
+def _modules() -> dict[str, Path]:
+    modules = {}
+    for folder, package in ((ROOT / "edocs_jax", "edocs_jax"), (ROOT / "envs", "edocs_jax.envs")):
+        for path in folder.rglob("*.py"):
+            parts = path.relative_to(folder).with_suffix("").parts
+            name = ".".join((package, *parts))
+            modules[name.removesuffix(".__init__")] = path
+    return modules
+
+
+def test_the_package_has_no_import_circle():
+    """Imports run one way (the package's __init__, which imports its public names, aside)."""
+    modules = _modules()
+    graph = {
+        name: _package_imports(path, set(modules)) - {name, "edocs_jax"}
+        for name, path in modules.items()
+        if name != "edocs_jax"
+    }
+
+    def visit(name: str, trail: tuple[str, ...]) -> None:
+        assert name not in trail, "import circle: " + " -> ".join((*trail[trail.index(name):], name))
+        for dependency in graph.get(name, ()):
+            if dependency not in done:
+                visit(dependency, (*trail, name))
+        done.add(name)
+
+    done: set[str] = set()
+    for name in graph:
+        visit(name, ())

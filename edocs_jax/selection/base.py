@@ -12,18 +12,22 @@ An :class:`Algorithm` is a NamedTuple of small pure functions, in the manner of 
 - ``insert(ctx, state, policies) -> LoopState``: how evaluated policies (the warm-up's)
   enter the archive, or None for §3.1's rule (``edocs_jax.loop.insert_archive``). Grid
   algorithms (CVT-ES, ME-ES) keep their grid in the archive's slots and insert by cell.
-- ``ablations``: the config fields of the paper's ablations (Appendix A.2) that the
-  algorithm honours (``"fixed_lambda"``, ``"clustering"``); ``Config`` rejects an
-  ablation set for an algorithm that would ignore it.
+
+Its ``ablations`` (the config fields of the paper's ablations, Appendix A.2, that it
+honours: ``"fixed_lambda"``, ``"clustering"``) are listed by name in
+``edocs_jax.config.ALGORITHM_ABLATIONS``, which ``Config`` checks at construction: it
+rejects an unknown algorithm, and an ablation set for an algorithm that would ignore it.
 
 The loop (``edocs_jax.loop``) is the same for every algorithm; registering a new one is a
-new entry in :data:`ALGORITHMS`.
+new entry in ``edocs_jax.selection.ALGORITHMS`` and in ``ALGORITHM_ABLATIONS``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from typing import Any, NamedTuple
+
+from edocs_jax.config import ALGORITHM_ABLATIONS
 
 
 class Algorithm(NamedTuple):
@@ -34,7 +38,11 @@ class Algorithm(NamedTuple):
     update: Callable[..., Any]
     diversity: Callable[..., Any] | None = None
     insert: Callable[..., Any] | None = None
-    ablations: tuple[str, ...] = ()
+
+    @property
+    def ablations(self) -> tuple[str, ...]:
+        """The ablation fields of Config that this algorithm honours."""
+        return ALGORITHM_ABLATIONS.get(self.name, ())
 
 
 def num_iterations(algorithm: Algorithm, config: Any) -> int:

@@ -192,7 +192,6 @@ def _algorithm(kind: str) -> Algorithm:
         init=edocs.init,
         select=make_select(kind),
         update=edocs.update,
-        ablations=("fixed_lambda",),
     )
 
 

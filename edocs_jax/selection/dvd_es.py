@@ -160,5 +160,4 @@ ALGORITHM = Algorithm(
     select=select,
     update=update,
     diversity=diversity,
-    ablations=("fixed_lambda",),
 )

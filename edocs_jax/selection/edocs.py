@@ -127,5 +127,4 @@ ALGORITHM = Algorithm(
     init=init,
     select=select,
     update=update,
-    ablations=("fixed_lambda", "clustering"),
 )
