@@ -46,13 +46,27 @@ construction without importing them; a new algorithm is an entry in both."""
 class Config:
     """One EDO-CS (or baseline) run.
 
-    Choices the paper leaves open, and the defaults taken (see DESIGN.md):
+    Choices the paper leaves open, and the defaults taken: from the public code of its
+    predecessors where they have one (DvD-ES, which ships the AntWall asset and uses the
+    same λ arms {0, 0.5}; NSR-ES; ME-ES), ours otherwise:
 
-    - ``num_pairs``: 100 antithetic pairs per policy per generation in the paper presets,
-      as DvD-ES (50 by default: the main job on the point maze).
-    - fitness shaping: centered ranks, R and Div ranked separately and mixed by λ.
-    - the policy: a tanh MLP of ``hidden_sizes``; observations normalised by running
-      mean/std (std floored at 0.01), frozen inside a generation.
+    - ``num_pairs``: 100 antithetic pairs (200 rollouts) per policy per generation in the
+      paper presets, as DvD-ES (``sensings=100``); 50 by default, for the main job on the
+      point maze.
+    - fitness shaping: centered ranks, R and Div ranked separately and mixed by λ, as
+      NSR-ES averages the two rank vectors.
+    - the optimiser: Adam at η (Tables 3-4), as DvD-ES and ME-ES; an optional l2 term
+      (``l2_coeff``; ME-ES uses 0.005).
+    - the policy: a deterministic tanh MLP of ``hidden_sizes`` (DvD-ES: 2×32, the default;
+      ME-ES: 256×256); observations normalised by running mean/std (std floored at 0.01),
+      frozen inside a generation, as all three do.
+    - novelty: k = 10 nearest archive behaviours (clipped to the archived policies), as
+      NSR-ES and ME-ES.
+    - episodes: the env's length, 1000 steps (AntWall: 400, as DvD-ES registers it); the
+      action characterization reads the actions on 20 sampled visited states (DvD-ES's
+      ``states='random-20'``; paper §4.3).
+    - the insertion threshold is the env's (``edocs_jax.envs.task_spec``); an env without
+      one needs ``insert_threshold``.
     - bandit rewards: a policy's reward gain over its parent's archived reward, divided
       by the archive's reward spread (max − min) at selection and clipped to [-1, 1], so
       that ``ucb_c`` means the same on every task; K draws per iteration use pending

@@ -26,13 +26,15 @@ From the paper (§4 and Appendix A.1, Tables 3 and 4), for every algorithm alike
 - the behaviour characterization: the final (x, y) for AntWall and the FwdBwd tasks
   (§4.1, §4.2), actions on 20 sampled states for the four standard tasks (§4.3).
 
-Not given by the paper (DESIGN.md's defaults, from DvD-ES, NSR-ES and ME-ES):
+Not given by the paper (``Config``'s defaults, taken from the public code of DvD-ES,
+NSR-ES and ME-ES; its docstring gives the source of each):
 
 - 100 antithetic perturbation pairs per policy and generation; novelty k = 10;
 - episodes of 1000 steps, 400 for AntWall (DvD-ES's registration);
 - the policy, fitness shaping, observation normalisation, bandit constant and
   evaluation episodes are :class:`~edocs_jax.config.Config`'s defaults (a 32×32 tanh
-  MLP, centered ranks, running mean/std, c = 1 on gains scaled to [-1, 1], one episode);
+  MLP, centered ranks, running mean/std, c = 2.83 (2·√2) on gains scaled to [-1, 1],
+  one episode);
 - the insertion threshold is the env's own (``edocs_jax.envs.task_spec``): 0.5 m for final
   positions, 0.05 RMS per action for the action characterization (``edocs_jax.envs.locomotion``).
 

@@ -10,8 +10,11 @@ A (K + K) algorithm, "ME-ES explore-exploit" with the original's round-robin alt
   ``ValueError`` (the paper leaves ME-ES out of the action-characterized tasks, §4.3).
 - a novelty archive of every behaviour seen (warm-up policies and every offspring), as in
   ME-ES's code; a policy's novelty is Eq. (1)'s mean distance to its k nearest entries
-  there (the original averages squared distances; we keep Eq. (1), the paper's common
-  definition of Div, which ranks alike).
+  there, the paper's common definition of Div. The original averages *squared*
+  distances, which need not rank policies alike: distances {0, 3.9} to the k = 2 nearest
+  give a mean 1.95 below {2, 2}'s 2, but a mean square 7.6 above its 4. So the cells an
+  explore iteration picks, and the novelty the perturbations are shaped on, may differ
+  from the original's where the nearest distances are uneven.
 - selection alternates (round robin, the first iteration exploiting): an *exploit*
   iteration takes the K filled cells of best reward and reproduces them on reward alone
   (λ = 0); an *explore* iteration takes the K filled cells of highest novelty and
