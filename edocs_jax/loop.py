@@ -203,6 +203,8 @@ def reproduce(
             rewards, diversity, selection.lambdas, config.fitness_shaping
         )
         grads = jax.vmap(es.gradient, in_axes=(0, 0, None))(noise, fitness, config.sigma)
+        if algorithm.scale_gradients is not None:
+            grads = algorithm.scale_gradients(ctx, grads)
         params, opt_state = jax.vmap(lambda p, s, g: es.ascend(ctx.optimizer, p, s, g))(params, opt_state, grads)
         if config.normalize_observations:
             stats = stats.merge(episodes.obs_dev_sum, episodes.obs_dev_sq_sum, episodes.obs_count)

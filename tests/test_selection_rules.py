@@ -224,6 +224,53 @@ def test_dvd_determinant_matches_numpy():
         np.testing.assert_allclose(dets[:, j], np.linalg.det(rbf_kernel(z)), rtol=1e-4, atol=1e-6)
 
 
+def numpy_dvd_normalized(grads):
+    """DvD-ES's step direction: the concatenated population gradient g over ‖g‖ / P + 1e-8."""
+    flat = np.concatenate(list(grads)).astype(np.float64)
+    return (flat / (np.linalg.norm(flat) / grads.shape[1] + 1e-8)).reshape(grads.shape)
+
+
+def test_dvd_gradient_normalisation_matches_numpy_and_is_the_populations():
+    rng = np.random.default_rng(3)
+    grads = (rng.normal(size=(4, 7)) * [[1.0], [10.0], [0.1], [3.0]]).astype(np.float32)
+    out = np.asarray(dvd_es.normalize_gradients(None, jnp.asarray(grads)))
+    np.testing.assert_allclose(out, numpy_dvd_normalized(grads), rtol=1e-5)
+    assert np.linalg.norm(out) == pytest.approx(7.0, rel=1e-5)
+    # One norm for the population: the agents keep their relative step sizes.
+    norms = np.linalg.norm(out, axis=1)
+    np.testing.assert_allclose(norms / norms[0], np.linalg.norm(grads, axis=1) / np.linalg.norm(grads[0]), rtol=1e-5)
+
+
+def test_dvd_es_reproduction_steps_along_the_normalised_population_gradient():
+    """One generation under plain SGD (lr 1): θ' − θ is the step direction, so DvD-ES's
+    equals the normalised one of the same generation without the normalisation."""
+    import dataclasses
+
+    import optax
+
+    from edocs_jax.loop import reproduce, warm_up
+    from edocs_jax.train import build
+
+    config = e.Config(
+        algo="dvd_es", num_selected=3, archive_size=6, novelty_k=2, num_pairs=4, generations_per_iteration=1,
+        num_generations=2, episode_length=8, hidden_sizes=(4,), normalize_observations=False, quiet=True,
+    )
+    ctx, algorithm = build(config)
+    ctx = dataclasses.replace(ctx, optimizer=optax.sgd(1.0))
+    state = warm_up(ctx, algorithm, jax.random.key(0))
+    selection = algorithm.select(ctx, state, jax.random.key(1))
+    selection = selection.replace(opt_state=jax.vmap(ctx.optimizer.init)(selection.params))
+    theta = np.asarray(selection.params, np.float64)
+
+    def step(algorithm):
+        params = reproduce(ctx, algorithm, state, selection, jax.random.key(2))[0]
+        return np.asarray(params, np.float64) - theta
+
+    raw = step(algorithm._replace(scale_gradients=None))
+    assert np.linalg.norm(raw) > 0
+    np.testing.assert_allclose(step(algorithm), numpy_dvd_normalized(raw), rtol=1e-3, atol=1e-5)
+
+
 def test_dvd_bandit_rewards_an_arm_that_beats_the_recent_best():
     bandit = dvd_es.bandit_init(jnp.asarray([0.0, 0.5]), jnp.asarray(1.0))
     bandit = dvd_es.bandit_update(bandit, jnp.asarray(1), jnp.asarray(2.0))  # improved: 1

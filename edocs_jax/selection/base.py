@@ -9,6 +9,9 @@ An :class:`Algorithm` is a NamedTuple of small pure functions, in the manner of 
 - ``update(ctx, state, selection, offspring) -> LoopState``: archive, bandit, population;
 - ``diversity``: the Div of the reproduction objective, or None for Eq. (1)'s novelty
   against the archive.
+- ``scale_gradients(ctx, grads) -> grads``: applied to the (N, P) ES gradient estimates
+  of the N parents in every generation, before the optimiser step; None: none (DvD-ES
+  normalises its population's gradient, as the original does).
 - ``insert(ctx, state, policies) -> LoopState``: how evaluated policies (the warm-up's)
   enter the archive, or None for §3.1's rule (``edocs_jax.loop.insert_archive``). Grid
   algorithms (CVT-ES, ME-ES) keep their grid in the archive's slots and insert by cell.
@@ -38,6 +41,7 @@ class Algorithm(NamedTuple):
     update: Callable[..., Any]
     diversity: Callable[..., Any] | None = None
     insert: Callable[..., Any] | None = None
+    scale_gradients: Callable[..., Any] | None = None
 
     @property
     def ablations(self) -> tuple[str, ...]:

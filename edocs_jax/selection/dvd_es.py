@@ -25,8 +25,16 @@ A (K, K) algorithm with no archive for selection:
   pandas windows leave out the iteration just before the arm's; we include it.)
   ``Config.fixed_lambda`` fixes λ instead, as the original's ``--w_nov`` option does.
 
-The original also divides each gradient by its norm before Adam; the shared ES step does
-not. Offspring enter the loop's archive by §3.1's rule for reporting only.
+- gradient normalisation: as the original does before its Adam step, the K agents' ES
+  gradients, concatenated into one (K·P) vector g, are divided by ‖g‖ / P (P: parameters
+  of one policy), so that every generation's step direction has norm P whatever the
+  spread of the shaped fitness (:func:`normalize_gradients`). The norm is the whole
+  population's, not each agent's: an agent whose fitness barely varies takes a smaller
+  step than the others, as in the original. Adam then scales each coordinate by its
+  running RMS (the optional l2 term comes after the normalisation; DvD-ES has none). This
+  normalisation changes dvd_es's results against versions of this trainer without it.
+
+Offspring enter the loop's archive by §3.1's rule for reporting only.
 """
 
 from __future__ import annotations
@@ -43,6 +51,7 @@ RANDOM_ITERATIONS = 5  # DvD's bandit: arms drawn uniformly for its first iterat
 FEEDBACK_LOOKBACK = 5  # an arm succeeds if the reward beats the best of this many before it
 FEEDBACK_WINDOW = 50  # the posteriors count this many latest feedbacks (``window``)
 Z_CLIP = 2.0
+GRADIENT_EPS = 1e-8  # the original's guard in ‖g‖ / P + ε
 
 
 @flax.struct.dataclass
@@ -122,6 +131,11 @@ def population_determinant(embeddings: jax.Array) -> jax.Array:
     return jnp.linalg.det(kernel)
 
 
+def normalize_gradients(ctx: Context, grads: jax.Array) -> jax.Array:
+    """(K, P) -> (K, P): the population's gradient g divided by ‖g‖ / P + ε (module docstring)."""
+    return grads / (jnp.linalg.norm(grads) / grads.shape[-1] + GRADIENT_EPS)
+
+
 def init(ctx: Context, state: LoopState, warm: Offspring, key: jax.Array) -> DvDState:
     population = common.population_from(ctx, warm, ctx.config.num_selected)
     initial = jnp.mean(population.rewards)
@@ -160,4 +174,5 @@ ALGORITHM = Algorithm(
     select=select,
     update=update,
     diversity=diversity,
+    scale_gradients=normalize_gradients,
 )
