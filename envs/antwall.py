@@ -36,10 +36,11 @@ import mujoco
 from brax import base
 from brax.envs.base import PipelineEnv, State
 from brax.io import mjcf
+from etils import epath
+
 from edocs_jax.envs import quiet
 from edocs_jax.envs.base import EpisodeMetric
 from edocs_jax.envs.locomotion import BACKENDS, check_backend
-from etils import epath
 
 ASSET = epath.Path(__file__).parent / "assets" / "antwall.xml"
 

@@ -50,6 +50,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 from brax.envs.base import Env, State, Wrapper
+
 from edocs_jax.envs import quiet
 from edocs_jax.envs.base import BEHAVIORS, EpisodeMetric
 

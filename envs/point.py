@@ -21,6 +21,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 from brax.envs.base import Env, State
+
 from edocs_jax.envs.base import EpisodeMetric
 
 

@@ -38,6 +38,7 @@ from typing import Any
 
 import jax
 import numpy as np
+
 from edocs_jax.envs.base import WARP_BACKEND
 
 # mujoco.mjx and brax are imported where used: importing mujoco.mjx without warp-lang prints

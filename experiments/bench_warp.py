@@ -15,7 +15,7 @@ JSON and a markdown table are rewritten after every row, so a run cut short stil
   1 000 and 6 000 envs on AntWall, and at 1 000 on HalfCheetah and Humanoid (episodes cut
   to 200 steps there to fit the call): env steps/s of each and their ratio.
 - ``edocs``: whole EDO-CS iterations at ``Config.paper("antwall")`` on each implementation
-  (``bench.measure_training``), and their ratio to that implementation's ceiling.
+  (``measure.time_iterations``), and their ratio to that implementation's ceiling.
 
 Needs warp-lang and an NVIDIA GPU (``--cpu-smoke`` runs tiny sizes on the CPU, Warp included).
 """
@@ -33,17 +33,13 @@ import jax
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 
-from bench import measure_rollout, measure_training, obs_size_of  # noqa: E402
+from edocs_jax import Config, envs  # noqa: E402
 from edocs_jax.envs import warp  # noqa: E402
-
-from edocs_jax import (
-    Config,  # noqa: E402
-    envs,  # noqa: E402
-)
 from edocs_jax.policy import ObsStats, make_policy  # noqa: E402
 from edocs_jax.rollout import run_episodes  # noqa: E402
+from experiments.bench_measures import measure_rollout, obs_size_of  # noqa: E402
+from experiments.measure import time_iterations  # noqa: E402
 
 SECTIONS = ("agreement", "speed", "edocs")
 FULL = dict(policies=64, batches=(200, 1000, 6000, 5), other_batch=1000, other_length=200, reps=3, seeds=1)
@@ -196,7 +192,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 def edocs_row(impl: str) -> dict[str, Any]:
     """Whole EDO-CS iterations at the paper's AntWall settings on one implementation."""
     config = Config.paper("antwall", backend="mjx_warp" if impl == "warp" else "mjx")
-    m = measure_training(config, 1, 2)
+    m = time_iterations(config, 1, 2)
     return {"impl": impl, **{k: v for k, v in m.items() if isinstance(v, (int, float, str))}}
 
 

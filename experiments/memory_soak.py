@@ -41,6 +41,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import edocs_jax  # noqa: E402
 from edocs_jax import Config  # noqa: E402
+from edocs_jax.report import atomic_write, to_jsonable  # noqa: E402
+from experiments.measure import TINY_CONFIG, device_memory  # noqa: E402
 
 
 def host_rss_bytes() -> tuple[int, str]:
@@ -63,29 +65,13 @@ def host_rss_bytes() -> tuple[int, str]:
     return int(peak if sys.platform == "darwin" else peak * 1024), "getrusage (peak)"
 
 
-def device_memory() -> dict[str, int] | None:
-    """``bytes_in_use`` and ``peak_bytes_in_use`` of the first device, where reported."""
-    stats = jax.devices()[0].memory_stats()
-    if not stats:
-        return None
-    return {k: int(stats[k]) for k in ("bytes_in_use", "peak_bytes_in_use", "bytes_limit") if k in stats}
-
-
 def soak_config(iterations: int, log_every: int, workdir: Path) -> Config:
     """A tiny EDO-CS run of ``iterations`` iterations (T' = 1 and K = 2, so T = 2·iterations)."""
     return Config(
         env="point_maze",
         num_generations=2 * iterations,
         generations_per_iteration=1,
-        num_selected=2,
-        candidates_per_cluster=2,
-        archive_size=6,
-        novelty_k=3,
-        num_pairs=2,
-        kmeans_steps=3,
-        kmeans_restarts=1,
-        episode_length=10,
-        hidden_sizes=(4,),
+        **TINY_CONFIG,
         log_every=log_every,
         quiet=True,
         checkpoint_dir=str(workdir / "checkpoints"),
@@ -109,7 +95,7 @@ def run(iterations: int, log_every: int, checkpoints: bool = True, jsonl: bool =
 
     def progress(latest: dict) -> None:
         rss, _ = host_rss_bytes()
-        device = device_memory()
+        device = device_memory()  # {} where the backend reports none
         row = count[0]
         table[row] = (
             int(latest["iteration"]),
@@ -210,8 +196,6 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--out", type=Path, default=Path(__file__).with_name("memory_soak_cpu.json"))
     args = parser.parse_args(argv)
     report = run(args.iterations, args.log_every, not args.no_checkpoints, not args.no_jsonl)
-    from edocs_jax.report import atomic_write, to_jsonable
-
     atomic_write(args.out, json.dumps(to_jsonable(report), indent=1))
     print(table(report))
     print(json.dumps(report["summary"], indent=1))

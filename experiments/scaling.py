@@ -1,7 +1,7 @@
 """Throughput of EDO-CS on 1, 2, 4 and 8 devices, and its scaling efficiency.
 
     python experiments/scaling.py --out DIR [--cpu-smoke] [--devices 1,2,4,8] [--envs antwall,humanoid]
-                                  [--modes weak,strong] [--budget-s 540] [--reps 3]
+                                  [--modes weak,strong] [--budget-s 540] [--reps 3] [--size name=value]
 
 For each env and device count N (counts above ``jax.device_count()`` are skipped), whole
 EDO-CS iterations run with ``Config.devices = N`` (:mod:`edocs_jax.sharding`: the K·2n
@@ -30,11 +30,8 @@ measurement, so a run cut short still reports.
 from __future__ import annotations
 
 import dataclasses
-import datetime
 import json
 import os
-import platform
-import statistics
 import sys
 import time
 from typing import Any
@@ -49,8 +46,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from edocs_jax import sharding  # noqa: E402
 from edocs_jax.config import Config  # noqa: E402
-from edocs_jax.loop import total_steps, warm_up  # noqa: E402
-from edocs_jax.train import build, make_chunk  # noqa: E402
+from experiments import measure  # noqa: E402
 
 MODES = ("weak", "strong")
 
@@ -101,50 +97,18 @@ def config_for(env: str, devices: int, mode: str, sizes: Sizes) -> Config:
     )
 
 
-def measure(config: Config, reps: int) -> dict[str, Any]:
-    """Build, warm up, compile one iteration and time ``reps`` more; env steps/s and the rest."""
-    t0 = time.perf_counter()
-    ctx, algorithm = build(config)
-    key = jax.random.key(config.seed)
-    state = jax.jit(lambda key: warm_up(ctx, algorithm, key))(key)
-    state = jax.block_until_ready(sharding.place(ctx.mesh, state))
-    setup_s = time.perf_counter() - t0
-    donate = () if jax.default_backend() == "cpu" else (0,)
-    t0 = time.perf_counter()
-    chunk = jax.jit(make_chunk(ctx, algorithm), donate_argnums=donate).lower(state).compile()
-    compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    state, _ = jax.block_until_ready(chunk(state))
-    first_s = time.perf_counter() - t0
-    times, steps = [], []
-    for _ in range(reps):
-        before = float(total_steps(state.env_steps))
-        t0 = time.perf_counter()
-        state, metrics = jax.block_until_ready(chunk(state))
-        times.append(time.perf_counter() - t0)
-        steps.append(float(total_steps(state.env_steps)) - before)
-    seconds = statistics.median(times)
-    c = ctx.config
-    batch = ctx.num_parents * 2 * c.num_pairs
-    devices = sharding.num_devices(ctx.mesh)
-    return {
-        "env": c.env,
-        "devices": devices,
-        "num_pairs": c.num_pairs,
-        "batch": batch,
-        "batch_per_device": batch // devices,
-        "episode_length": c.episode_length,
-        "generations_per_iteration": c.generations_per_iteration,
-        "num_params": ctx.policy.num_params,
-        "setup_s": setup_s,
-        "compile_s": compile_s,
-        "first_iteration_s": first_s,
-        "iteration_s": seconds,
-        "iteration_times": times,
-        "env_steps_per_iteration": statistics.median(steps),
-        "steps_per_s": statistics.median(steps) / seconds,
-        "best_reward": float(metrics["best_reward"][-1]),
-    }
+def measure_row(config: Config, reps: int) -> dict[str, Any]:
+    """One row of the table: :func:`experiments.measure.time_iterations` of ``config``."""
+    r = measure.time_iterations(config, 1, reps)
+    keep = (
+        "env", "devices", "num_pairs", "batch", "batch_per_device", "episode_length", "generations_per_iteration",
+        "num_params", "first_iteration_s", "iteration_s", "iteration_times", "env_steps_per_iteration",
+        "steps_per_s", "best_reward",
+    )  # fmt: skip
+    row = {k: r[k] for k in keep}
+    row["setup_s"] = r["build_s"] + r["warm_up_compile_s"] + r["warm_up_run_s"]
+    row["compile_s"] = r["chunk_compile_s"]
+    return row
 
 
 def efficiencies(rows: list[dict[str, Any]]) -> None:
@@ -197,13 +161,14 @@ def parse(argv: list[str]) -> dict[str, Any]:
         "envs": ("antwall", "humanoid"),
         "modes": MODES,
         "reps": 3,
+        "sizes": {},
     }
     i = 0
     while i < len(argv):
         a = argv[i]
         if a == "--cpu-smoke":
             args["cpu_smoke"] = True
-        elif a in ("--out", "--budget-s", "--devices", "--envs", "--modes", "--reps") and i + 1 < len(argv):
+        elif a in ("--out", "--budget-s", "--devices", "--envs", "--modes", "--reps", "--size") and i + 1 < len(argv):
             value = argv[i + 1]
             i += 1
             if a == "--out":
@@ -216,6 +181,9 @@ def parse(argv: list[str]) -> dict[str, Any]:
                 args["envs"] = tuple(value.split(","))
             elif a == "--reps":
                 args["reps"] = int(value)
+            elif a == "--size":  # e.g. --size num_pairs=50: one field of Sizes
+                name, size = measure.parse_size(value, Sizes)
+                args["sizes"][name] = size
             else:
                 modes = tuple(value.split(","))
                 if set(modes) - set(MODES):
@@ -227,54 +195,42 @@ def parse(argv: list[str]) -> dict[str, Any]:
     return args
 
 
+def measure_one(env: str, devices: int, mode: str, sizes: Sizes, reps: int, left: float) -> dict[str, Any]:
+    """The row of ``env`` on ``devices`` devices in ``mode``: measured, skipped, or its error."""
+    row: dict[str, Any] = {"env": env, "mode": mode, "devices": devices}
+    if devices > jax.device_count():
+        row["skipped"] = f"{jax.device_count()} device(s) visible"
+    elif left < 30:
+        row["skipped"] = f"time budget ({left:.0f}s left)"
+    else:
+        try:
+            row.update(measure_row(config_for(env, devices, mode, sizes), reps))
+            row["mode"] = mode
+        except Exception as error:  # noqa: BLE001 - reported in the table, the sweep goes on
+            row["error"] = f"{type(error).__name__}: {str(error)[:300]}"
+    return row
+
+
 def main(argv: list[str]) -> dict[str, Any]:
     args = parse(argv)
-    sizes = smoke_sizes() if args["cpu_smoke"] else Sizes()
+    sizes = measure.choose_sizes(Sizes(), smoke_sizes(), args["cpu_smoke"], args["sizes"])
     start = time.perf_counter()
     sharding.initialize_distributed()
-    device = jax.devices()[0]
-    meta = {
-        "device": f"{device.platform.upper()} {getattr(device, 'device_kind', '')}".strip(),
-        "device_count": jax.device_count(),
-        "date": datetime.date.today().isoformat(),
-        "command": "python " + " ".join(["experiments/scaling.py", *argv]),
-        "xla_flags": os.environ.get("XLA_FLAGS", ""),
-        "sizes": dataclasses.asdict(sizes),
-        "jax": jax.__version__,
-        "python": platform.python_version(),
-        "cpu_smoke": args["cpu_smoke"],
-    }
-    data: dict[str, Any] = {"meta": meta, "rows": []}
-    os.makedirs(args["out"], exist_ok=True)
+    meta = measure.run_meta("scaling.py", argv, sizes, cpu_smoke=args["cpu_smoke"])
+    results = measure.Results(args["out"], "scaling", meta, markdown)
+    rows: list[dict[str, Any]] = []
     print(json.dumps(meta), flush=True)
-
-    def write() -> None:
-        efficiencies(data["rows"])
-        with open(os.path.join(args["out"], "scaling.json"), "w") as f:
-            json.dump(data, f, indent=1)
-        with open(os.path.join(args["out"], "scaling.md"), "w") as f:
-            f.write(markdown(data))
-
     # Priority: weak scaling of every env first, then strong; within each, N ascending.
     for mode in args["modes"]:
         for env in args["envs"]:
             for n in args["devices"]:
-                row: dict[str, Any] = {"env": env, "mode": mode, "devices": n}
                 left = args["budget_s"] - (time.perf_counter() - start)
-                if n > jax.device_count():
-                    row["skipped"] = f"{jax.device_count()} device(s) visible"
-                elif left < 30:
-                    row["skipped"] = f"time budget ({left:.0f}s left)"
-                else:
-                    try:
-                        row.update(measure(config_for(env, n, mode, sizes), args["reps"]))
-                        row["mode"] = mode
-                    except Exception as error:  # noqa: BLE001 - reported in the table, the sweep goes on
-                        row["error"] = f"{type(error).__name__}: {str(error)[:300]}"
-                data["rows"].append(row)
-                write()
+                row = measure_one(env, n, mode, sizes, args["reps"], left)
+                rows.append(row)
+                efficiencies(rows)
+                results.put("rows", rows)
                 print(f"[{time.perf_counter() - start:7.1f}s] {json.dumps(row)[:400]}", flush=True)
-    return data
+    return results.data
 
 
 if __name__ == "__main__":

@@ -15,9 +15,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from edocs_jax.envs.base import BEHAVIORS
 
 from edocs_jax import Config, envs
+from edocs_jax.envs.base import BEHAVIORS
 from edocs_jax.policy import ObsStats, make_policy
 from edocs_jax.presets import PAPER_TASKS, paper_settings, tasks
 from edocs_jax.rollout import action_descriptors, run_episodes

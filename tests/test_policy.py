@@ -4,8 +4,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from edocs_jax.envs import make
 
+from edocs_jax.envs import make
 from edocs_jax.policy import OBS_CLIP, ObsStats, make_policy
 from edocs_jax.rollout import run_episodes
 

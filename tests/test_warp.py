@@ -9,10 +9,10 @@ from __future__ import annotations
 import jax
 import numpy as np
 import pytest
-from edocs_jax.envs import warp
 
 import edocs_jax
 from edocs_jax import Config, envs
+from edocs_jax.envs import warp
 from edocs_jax.train import make_env
 
 
