@@ -283,7 +283,9 @@ def scale(b: Bench) -> None:
     out.setdefault("rows", [])
     env = m.make_env("antwall")
     known = {
-        r["batch"]: r for r in b.section("ceiling").values() if r.get("env") == "antwall" and r.get("which") == "bare"
+        r["batch"]: r
+        for r in b.section("ceiling").values()
+        if isinstance(r, dict) and r.get("env") == "antwall" and r.get("which") == "bare"
     }
     fields = ("steps_per_s", "seconds", "compile_s", "memory")
     rows = [{"num_pairs": None, "seeds": 1, "batch": B} for B in (s.num_selected, 2 * s.num_pairs)]
@@ -338,17 +340,18 @@ SECTIONS: dict[str, tuple[Callable[[Bench], None], float]] = {
 
 
 def run_section(b: Bench, name: str) -> None:
-    """Runs section ``name`` if ``need_s`` seconds are left; a failure is recorded, not raised."""
+    """Runs section ``name`` if the seconds it needs are left; a section skipped or failed is
+    recorded under ``not_run`` (the others still run)."""
     fn, need_s = SECTIONS[name]
     if b.left() < need_s:
         print(f"skip {name}: {b.left():.0f}s left, needs ~{need_s:.0f}s", flush=True)
-        b.section(name).setdefault("skipped", f"time budget ({b.left():.0f}s left)")
+        b.section("not_run")[name] = f"skipped: time budget ({b.left():.0f}s left)"
         return
     try:
         fn(b)
     except Exception as e:  # noqa: BLE001 - a failed section must not lose the others
         traceback.print_exc()
-        b.section(name)["error"] = f"{type(e).__name__}: {e}"[:2000]
+        b.section("not_run")[name] = f"{type(e).__name__}: {e}"[:2000]
     b.results.write()
 
 
