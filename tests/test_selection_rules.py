@@ -89,7 +89,7 @@ def region_of(descriptors):
 @pytest.mark.parametrize("method", ["kmeans", "ward", "spectral"])
 def test_clustering_based_selection_covers_all_four_regions(method):
     archive = figure1_archive()
-    ctx = make_ctx(num_selected=4, archive_size=40, clustering=method, num_generations=400)
+    ctx = make_ctx(num_selected=4, archive_size=40, clustering=method)
     state = types.SimpleNamespace(archive=archive, bandit=bandit_lib.init(jnp.asarray([0.0, 0.5])))
     picks = jax.jit(lambda key: edocs.select(ctx, state, key).indices)(jax.random.key(0))
     regions = region_of(np.asarray(archive.descriptors)[np.asarray(picks)])
@@ -99,7 +99,7 @@ def test_clustering_based_selection_covers_all_four_regions(method):
 
 def test_pareto_based_selection_concentrates_in_the_quality_region():
     archive = figure1_archive()
-    ctx = make_ctx(num_selected=4, archive_size=40, novelty_k=3, num_generations=400)
+    ctx = make_ctx(num_selected=4, archive_size=40, novelty_k=3)
     state = types.SimpleNamespace(archive=archive)
     selection = jax.jit(lambda key: qd_rl.select(ctx, state, key))(jax.random.key(0))
     regions = region_of(np.asarray(archive.descriptors)[np.asarray(selection.indices)])
