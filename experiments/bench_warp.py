@@ -93,41 +93,50 @@ def speed(task: str, batch: int, length: int, reps: int, allow_cpu: bool) -> dic
     return row
 
 
+def table(columns: list[str], rows: list[dict[str, Any]], cells: Any) -> list[str]:
+    """Markdown lines of ``rows`` under ``columns``; a row that failed shows its error instead."""
+    lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
+    for r in rows:
+        values = [f"error: {r['error'][:200]}"] + [""] * (len(columns) - 1) if "error" in r else cells(r)
+        lines.append("| " + " | ".join(values) + " |")
+    return [*lines, ""]
+
+
 def markdown(report: dict[str, Any]) -> str:
     lines = [f"MJX-Warp vs MJX-JAX on {report['device']} ({report['date']}; {report['versions']})", ""]
-    if report.get("agreement"):
-        lines += ["| task | solver | policies | return rel. diff mean / worst | corr. | behaviour dist. mean / worst |",
-                  "|---|---|---|---|---|---|"]
-        for r in report["agreement"]:
-            if "error" in r:
-                lines.append(f"| error: {r['error'][:200]} | | | | | |")
-                continue
-            solver = "converged (50 it.)" if r["converged"] else "task's own"
-            lines.append(f"| {r['task']} | {solver} | {r['policies']} | {r['return_rel_diff_mean']:.3g} / "
-                         f"{r['return_rel_diff_worst']:.3g} | {r['return_correlation']:.3f} | "
-                         f"{r['behaviour_distance_mean']:.3g} / {r['behaviour_distance_worst']:.3g} |")
-        lines.append("")
-    if report.get("speed"):
-        lines += ["| task | envs | L | MJX-JAX steps/s | MJX-Warp steps/s | Warp / JAX | compile JAX / Warp (s) |",
-                  "|---|---|---|---|---|---|---|"]
-        for r in report["speed"]:
-            if "error" in r:
-                lines.append(f"| error: {r['error'][:200]} | | | | | | |")
-                continue
-            lines.append(f"| {r['task']} | {r['batch']} | {r['episode_length']} | {r['jax']['steps_per_s']:,.0f} | "
-                         f"{r['warp']['steps_per_s']:,.0f} | **{r['warp_over_jax']:.2f}×** | "
-                         f"{r['jax']['compile_s']:.1f} / {r['warp']['compile_s']:.1f} |")
-        lines.append("")
-    if report.get("edocs"):
-        lines += ["| implementation | EDO-CS env steps/s | s / iteration | to the first iteration (s) |",
-                  "|---|---|---|---|"]
-        for r in report["edocs"]:
-            if "error" in r:
-                lines.append(f"| | error: {r['error'][:200]} | | |")
-                continue
-            lines.append(f"| {r['impl']} | {r['steps_per_s']:,.0f} | {r['iteration_s']:.2f} | "
-                         f"{r['to_first_iteration_s']:.1f} |")
-    return "\n".join(lines) + "\n"
+    lines += table(
+        ["task", "solver", "policies", "return rel. diff mean / worst", "corr.", "behaviour dist. mean / worst"],
+        report["agreement"],
+        lambda r: [
+            r["task"],
+            "converged (50 it.)" if r["converged"] else "task's own",
+            str(r["policies"]),
+            f"{r['return_rel_diff_mean']:.3g} / {r['return_rel_diff_worst']:.3g}",
+            f"{r['return_correlation']:.3f}",
+            f"{r['behaviour_distance_mean']:.3g} / {r['behaviour_distance_worst']:.3g}",
+        ],
+    )
+    lines += table(
+        ["task", "envs", "L", "MJX-JAX steps/s", "MJX-Warp steps/s", "Warp / JAX", "compile JAX / Warp (s)"],
+        report["speed"],
+        lambda r: [
+            r["task"],
+            str(r["batch"]),
+            str(r["episode_length"]),
+            f"{r['jax']['steps_per_s']:,.0f}",
+            f"{r['warp']['steps_per_s']:,.0f}",
+            f"**{r['warp_over_jax']:.2f}×**",
+            f"{r['jax']['compile_s']:.1f} / {r['warp']['compile_s']:.1f}",
+        ],
+    )
+    lines += table(
+        ["implementation", "EDO-CS env steps/s", "s / iteration", "to the first iteration (s)"],
+        report["edocs"],
+        lambda r: [
+            r["impl"], f"{r['steps_per_s']:,.0f}", f"{r['iteration_s']:.2f}", f"{r['to_first_iteration_s']:.1f}"
+        ],
+    )
+    return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
