@@ -4,7 +4,6 @@ reproduction needs."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import sys
 import time
@@ -15,11 +14,9 @@ import pytest
 
 from edocs_jax import envs
 
-_path = Path(__file__).parents[1] / "experiments" / "paper.py"
-_spec = importlib.util.spec_from_file_location("paper", _path)
-paper = importlib.util.module_from_spec(_spec)
-sys.modules["paper"] = paper  # dataclasses look their module up there
-_spec.loader.exec_module(paper)
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from experiments import paper, paper_report  # noqa: E402
 
 TINY = dict(num_generations=24, generations_per_iteration=2, num_selected=2, archive_size=6, novelty_k=2,
             num_pairs=3, episode_length=10, hidden_sizes=(4,), kmeans_steps=3, kmeans_restarts=1)
@@ -62,7 +59,7 @@ def test_partial_runs_travel_packed_to_a_fresh_checkout(tmp_path):
 
 def test_a_record_holds_the_budget_archive_and_best_policies(tmp_path):
     paper.run(3600, seeds=SEEDS, root=tmp_path, plan=PLAN, overrides=TINY, start_margin_s=0)
-    records = paper.finished(tmp_path, PLAN)
+    records = paper_report.finished(tmp_path, PLAN)
     assert set(records) == {"point_maze/edocs", "point_maze/vanilla_es"}
     edocs, vanilla = records["point_maze/edocs"], records["point_maze/vanilla_es"]
     # Sample-fair (§4): the same generations in all, K = 2 parents for EDO-CS, one for Vanilla ES.
@@ -80,3 +77,19 @@ def test_a_record_holds_the_budget_archive_and_best_policies(tmp_path):
     assert edocs["archive"]["extra_names"] == names
     assert np.asarray(edocs["archive"]["extras"]).shape == (2, 6, len(names))
     assert vanilla["snapshots"] is None and len(edocs["snapshots"]) == 6  # one a chunk of one iteration
+
+
+def test_the_antwall_table_counts_seeds_past_the_wall_and_names_what_is_owed():
+    def run(best, past, distance):
+        return {
+            "metrics": {"best_reward": [[0.0, b] for b in best], "best_past_wall": [[0.0, p] for p in past],
+                        "best_goal_distance": [[20.0, d] for d in distance]},
+            "budget": {"total_generations": 3000, "fraction": 1.0, "env_steps_per_seed": [2.4e8, 2.4e8]},
+            "gpu_s": 600.0,
+        }
+
+    records = {"antwall/edocs": run([-1000.0, -3000.0], [1.0, 0.0], [2.0, 10.0])}
+    table = paper_report.antwall_table(records)
+    row = next(line for line in table.splitlines() if line.startswith("| edocs |"))
+    assert row == "| edocs | -2000 ± 1e+03 | 1 / 2 | 6 ± 4 | 3000 gen. (100%), 240M steps/seed | 10.0 |"
+    assert "| vanilla_es | owed |" in table
