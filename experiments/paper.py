@@ -237,6 +237,8 @@ def run_entry(
     snapshots_path = ckpt / "snapshots.json"
     snapshots = read_json(snapshots_path, []) if entry.algo == "edocs" else None
     started = time.monotonic()
+    # The first chunk's time also holds building, compiling and the warm-up: an over-estimate,
+    # so the stop it predicts comes early, never late.
     chunk_started = [started]
     chunk_s = [0.0]
 
