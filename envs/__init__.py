@@ -72,7 +72,13 @@ PHYSICS_TASKS = frozenset(
 
 
 def default_backend() -> str:
-    """The physics the MJX tasks get when none is named: MJX-JAX ("mjx")."""
+    """The physics the MJX tasks get when none is named: MJX-JAX ("mjx").
+
+    Measured on one H100 (BENCHMARKS.md, 2026-12-15): MJX-Warp is slower on AntWall at
+    every batch the paper runs (0.85x at 200 envs, 0.59x at 1 000, 0.37x at 6 000) and
+    8.7x faster on HalfCheetah at 1 000, where its agreement on the GPU is still to be
+    measured; so MJX-JAX stays the default and Warp is named per run (``backend="mjx_warp"``).
+    """
     return "mjx"
 
 

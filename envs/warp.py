@@ -24,6 +24,11 @@ What differs, and why:
   within a few steps, as two runs of a chaotic system do; with a converged solver they agree
   to float32 rounding (``tests/test_warp.py``; the GPU bench's agreement section reports
   both at the tasks' own settings).
+- MuJoCo-Warp prints a warning from inside the step whenever the solver or its line search
+  stops at its iteration limit. With the tasks' few iterations (one on the Ant) that is
+  every step, and MJX-JAX stops at the same limit silently, so those two warnings are
+  turned off (:func:`quiet_overflows`); the capacity overflows (contacts, constraint
+  rows), which change the physics, still print.
 - Warp needs ``warp-lang`` (``pip install "edocs-jax[warp]"``) and an NVIDIA GPU. MuJoCo-Warp
   also runs on the CPU, far slower than MJX-JAX there, so the CPU is refused unless asked for
   (``allow_cpu=True``, for tests).
@@ -48,6 +53,13 @@ INSTALL_HINT = 'pip install "edocs-jax[warp]" (warp-lang 1.18, for mujoco-mjx 3.
 CONTACT_MARGIN = 2.0  # pool slots per MJX-JAX contact slot: room for worlds with more active contacts
 SOLVER_OPTIONS = ("timestep", "iterations", "ls_iterations", "solver", "disableflags", "enableflags", "cone",
                   "integrator", "tolerance", "ls_tolerance", "impratio")
+
+
+def quiet_overflows() -> int:
+    """MuJoCo-Warp's overflow-warning mask without the solver's iteration limits (module docstring)."""
+    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+
+    return int(OverflowType.ALL & ~(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS))
 
 
 def warp_installed() -> bool:
@@ -103,7 +115,9 @@ class WarpPhysics:
         contacts, rows = capacity_per_world(self.mj_model)
         self.naconmax = max(1, int(np.ceil(margin * contacts * max_worlds)))
         self.njmax = max(1, int(np.ceil(margin * rows)))
-        self.model = mjx.put_model(self.mj_model, impl="warp")
+        model = mjx.put_model(self.mj_model, impl="warp")
+        options = model.opt._impl.replace(warn_overflow=quiet_overflows())
+        self.model = model.replace(opt=model.opt.replace(_impl=options))
         self._data = mjx.make_data(self.mj_model, impl="warp", naconmax=self.naconmax, njmax=self.njmax)
         self._fields = [f.name for f in dataclasses.fields(mjx.Data)]
 

@@ -2,21 +2,25 @@
 
     python experiments/bench_warp.py --out DIR [--budget-s 480] [--sections a,b] [--cpu-smoke]
 
-Sections, in the order they run (each skipped when the time budget would be passed; the
-JSON and a markdown table are rewritten after every row, so a run cut short still reports):
+Sections (each row skipped when the time budget would be passed; the JSON and a markdown
+table are rewritten after every row, so a run cut short still reports):
 
+- ``speed``: the bare rollout (policy in the loop, as ``bench.py``'s ceiling) of both
+  implementations, env steps/s and their ratio: at 1 000 envs on AntWall, HalfCheetah and
+  Humanoid (episodes cut to 200 steps but on AntWall), then at 200 (the one-parent batch),
+  6 000 (six seeds) and 5 envs on AntWall and at 200 on HalfCheetah.
 - ``agreement``: 64 random policies (32×32 tanh MLP, fresh observation statistics) rolled
-  out once with each implementation from the same reset keys, ``rollout.run_episodes`` at
-  the task's episode length; the mean and worst relative difference of the returns and
-  the mean and worst distance between final behaviours. At the task's own solver settings
-  (one Newton iteration on the Ant and Humanoid: the two take different approximate steps,
-  so trajectories part) and, on AntWall, with the solver converged (50 iterations).
-- ``speed``: the bare rollout (policy in the loop, as ``bench.py``'s ceiling) at 5, 200,
-  1 000 and 6 000 envs on AntWall, and at 1 000 on HalfCheetah and Humanoid (episodes cut
-  to 200 steps there to fit the call): env steps/s of each and their ratio.
-- ``edocs``: whole EDO-CS iterations at ``Config.paper("antwall")`` on each implementation
-  (``measure.time_iterations``), and their ratio to that implementation's ceiling.
+  out once with each implementation from the same reset keys, ``rollout.run_episodes``:
+  the mean and worst relative difference of the returns, their correlation, the mean
+  returns and how many standard errors apart they are, and the mean and worst distance
+  between final behaviours. At each task's own solver settings (one Newton iteration on
+  the Ant and Humanoid, four on HalfCheetah: the implementations take different
+  approximate steps, so trajectories part and only the statistics can agree) and, on
+  AntWall, with the solver converged (50 iterations).
+- ``edocs``: whole EDO-CS iterations at ``Config.paper(task)`` on each implementation
+  (``measure.time_iterations``; HalfCheetah episodes cut to 200 steps), HalfCheetah first.
 
+The order puts first what decides the default implementation of each task.
 Needs warp-lang and an NVIDIA GPU (``--cpu-smoke`` runs tiny sizes on the CPU, Warp included).
 """
 
@@ -42,7 +46,8 @@ from experiments.bench_measures import measure_rollout, obs_size_of  # noqa: E40
 from experiments.measure import time_iterations  # noqa: E402
 
 SECTIONS = ("agreement", "speed", "edocs")
-FULL = dict(policies=64, batches=(200, 1000, 6000, 5), other_batch=1000, other_length=200, reps=3, seeds=1)
+TASKS = ("antwall", "halfcheetah_fwdbwd", "humanoid")
+FULL = dict(policies=64, batches=(200, 6000, 5), other_batch=1000, other_length=200, reps=3, seeds=1)
 SMOKE = dict(policies=4, batches=(4, 8), other_batch=4, other_length=5, reps=1, seeds=1)
 
 
@@ -71,6 +76,9 @@ def agreement(task: str, policies: int, length: int, allow_cpu: bool, converged:
         results[impl] = (np.asarray(episodes.returns, np.float64), np.asarray(episodes.descriptors, np.float64))
     (rj, dj), (rw, dw) = results["jax"], results["warp"]
     rel = np.abs(rw - rj) / np.maximum(np.abs(rj), 1e-6)
+    # How far apart the two mean returns are in standard errors of their difference (Welch):
+    # within about 2, the implementations are indistinguishable on these policies.
+    se = np.sqrt((np.var(rj, ddof=1) + np.var(rw, ddof=1)) / policies) if policies > 1 else np.nan
     dist = np.linalg.norm(dw - dj, axis=-1)
     out.update(
         return_rel_diff_mean=float(np.mean(rel)),
@@ -78,6 +86,9 @@ def agreement(task: str, policies: int, length: int, allow_cpu: bool, converged:
         return_correlation=float(np.corrcoef(rj, rw)[0, 1]) if policies > 2 else float("nan"),
         mean_return_jax=float(np.mean(rj)),
         mean_return_warp=float(np.mean(rw)),
+        std_return_jax=float(np.std(rj, ddof=1)) if policies > 1 else float("nan"),
+        std_return_warp=float(np.std(rw, ddof=1)) if policies > 1 else float("nan"),
+        mean_return_gap_se=float((np.mean(rw) - np.mean(rj)) / se),
         behaviour_distance_mean=float(np.mean(dist)),
         behaviour_distance_worst=float(np.max(dist)),
     )
@@ -105,7 +116,15 @@ def table(columns: list[str], rows: list[dict[str, Any]], cells: Any) -> list[st
 def markdown(report: dict[str, Any]) -> str:
     lines = [f"MJX-Warp vs MJX-JAX on {report['device']} ({report['date']}; {report['versions']})", ""]
     lines += table(
-        ["task", "solver", "policies", "return rel. diff mean / worst", "corr.", "behaviour dist. mean / worst"],
+        [
+            "task",
+            "solver",
+            "policies",
+            "return rel. diff mean / worst",
+            "corr.",
+            "mean return JAX / Warp (gap in s.e.)",
+            "behaviour dist. mean / worst",
+        ],
         report["agreement"],
         lambda r: [
             r["task"],
@@ -113,6 +132,7 @@ def markdown(report: dict[str, Any]) -> str:
             str(r["policies"]),
             f"{r['return_rel_diff_mean']:.3g} / {r['return_rel_diff_worst']:.3g}",
             f"{r['return_correlation']:.3f}",
+            f"{r['mean_return_jax']:.4g} / {r['mean_return_warp']:.4g} ({r.get('mean_return_gap_se', np.nan):+.2f})",
             f"{r['behaviour_distance_mean']:.3g} / {r['behaviour_distance_worst']:.3g}",
         ],
     )
@@ -130,10 +150,15 @@ def markdown(report: dict[str, Any]) -> str:
         ],
     )
     lines += table(
-        ["implementation", "EDO-CS env steps/s", "s / iteration", "to the first iteration (s)"],
+        ["task", "implementation", "L", "EDO-CS env steps/s", "s / iteration", "to the first iteration (s)"],
         report["edocs"],
         lambda r: [
-            r["impl"], f"{r['steps_per_s']:,.0f}", f"{r['iteration_s']:.2f}", f"{r['to_first_iteration_s']:.1f}"
+            r.get("task", "antwall"),
+            r["impl"],
+            str(r.get("episode_length", "")),
+            f"{r['steps_per_s']:,.0f}",
+            f"{r['iteration_s']:.2f}",
+            f"{r['to_first_iteration_s']:.1f}",
         ],
     )
     return "\n".join(lines)
@@ -182,27 +207,33 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
 
     smoke = args.cpu_smoke
     aw_length = 5 if smoke else 400
-    attempt("agreement", 60, lambda: agreement("antwall", sizes["policies"], aw_length, smoke))
+    other_length = sizes["other_length"]
+    length_of = {"antwall": aw_length, "halfcheetah_fwdbwd": other_length, "humanoid": other_length}
+    big, small = sizes["other_batch"], sizes["batches"][0]
+    for task in TASKS:
+        attempt("speed", 50, lambda t=task: speed(t, big, length_of[t], sizes["reps"], smoke))
+    for task in TASKS:
+        attempt("agreement", 60, lambda t=task: agreement(t, sizes["policies"], length_of[t], smoke))
+    if not smoke:
+        for task in ("halfcheetah_fwdbwd", "antwall"):
+            for impl in ("jax", "warp"):
+                attempt("edocs", 150, lambda t=task, i=impl: edocs_row(t, i, None if t == "antwall" else other_length))
     for batch in sizes["batches"]:
         attempt("speed", 50, lambda b=batch: speed("antwall", b, aw_length, sizes["reps"], smoke))
-    if not smoke:
-        for impl in ("jax", "warp"):
-            attempt("edocs", 150, lambda impl=impl: edocs_row(impl))
+    attempt("speed", 50, lambda: speed("halfcheetah_fwdbwd", small, other_length, sizes["reps"], smoke))
     attempt("agreement", 60, lambda: agreement("antwall", sizes["policies"], aw_length, smoke, converged=True))
-    for task in ("halfcheetah_fwdbwd", "humanoid"):
-        attempt("speed", 60, lambda t=task: speed(t, sizes["other_batch"], sizes["other_length"], sizes["reps"], smoke))
-        attempt("agreement", 60, lambda t=task: agreement(t, sizes["policies"], sizes["other_length"], smoke))
     report["total_s"] = time.perf_counter() - start
     write()
     print(markdown(report), flush=True)
     return report
 
 
-def edocs_row(impl: str) -> dict[str, Any]:
-    """Whole EDO-CS iterations at the paper's AntWall settings on one implementation."""
-    config = Config.paper("antwall", backend="mjx_warp" if impl == "warp" else "mjx")
+def edocs_row(task: str, impl: str, episode_length: int | None) -> dict[str, Any]:
+    """Whole EDO-CS iterations at the paper's settings of ``task`` on one implementation."""
+    lengths = {} if episode_length is None else {"episode_length": episode_length}
+    config = Config.paper(task, backend="mjx_warp" if impl == "warp" else "mjx", **lengths)
     m = time_iterations(config, 1, 2)
-    return {"impl": impl, **{k: v for k, v in m.items() if isinstance(v, (int, float, str))}}
+    return {"task": task, "impl": impl, **{k: v for k, v in m.items() if isinstance(v, (int, float, str))}}
 
 
 if __name__ == "__main__":

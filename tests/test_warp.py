@@ -95,6 +95,38 @@ def test_warp_and_jax_physics_agree_with_a_converged_solver_on_the_cpu():
     np.testing.assert_allclose(d_warp, d_jax, atol=1e-3)
 
 
+@pytest.mark.slow
+@pytest.mark.skipif(not warp.warp_installed(), reason="needs warp-lang (pip install -e '.[warp]')")
+def test_the_solver_iteration_limit_does_not_print_but_the_capacity_overflows_still_would(capfd):
+    """MuJoCo-Warp prints from inside the step each time its solver stops at the iteration
+    limit: with one Newton iteration that is every step of every world. Only that warning
+    is off; a contact or constraint-row overflow (which changes the physics) still prints."""
+    from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
+
+    def stepped(mask):
+        env = envs.make("halfcheetah_fwdbwd")
+        inner = warp.pipeline_env(env)
+        inner.sys = inner.sys.tree_replace({"opt.iterations": 1, "opt.ls_iterations": 1})
+        warp.use_warp(env, 1, allow_cpu=True)
+        physics = inner._pipeline
+        assert physics.model.opt._impl.warn_overflow == warp.quiet_overflows()
+        if mask is not None:
+            physics.model = physics.model.replace(
+                opt=physics.model.opt.replace(_impl=physics.model.opt._impl.replace(warn_overflow=mask)))
+        state = jax.jit(env.reset)(jax.random.key(0))
+        step = jax.jit(env.step)
+        for sign in (1.0, -1.0, 1.0):
+            state = step(state, sign * np.ones(env.action_size, np.float32))
+        jax.block_until_ready(state.reward)
+        return capfd.readouterr().out
+
+    mask = warp.quiet_overflows()
+    assert not mask & (OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS)
+    assert mask & OverflowType.NEFC and mask & OverflowType.NARROWPHASE
+    assert "limit reached" not in stepped(None)
+    assert "limit reached" in stepped(int(OverflowType.ALL))  # the check above can fail
+
+
 def test_use_warp_swaps_the_physics_of_the_pipeline_env_under_the_task_wrappers(monkeypatch):
     class Physics:
         def __init__(self, sys, max_worlds, margin):
