@@ -193,6 +193,24 @@ def steps(directory: str | os.PathLike) -> list[int]:
     return sorted(int(s) for s in _orbax().utils.checkpoint_steps(path.absolute()))
 
 
+def read_history(directory: str | os.PathLike) -> dict[str, np.ndarray]:
+    """The metrics rows of the latest complete checkpoint in ``directory`` (one row per
+    iteration so far), read without the run's config: for reports on unfinished runs.
+    :class:`CheckpointError` when there is none or it cannot be read."""
+    ocp = _orbax()
+    checkpointer = Checkpointer(directory)
+    available = checkpointer.steps()
+    if not available:
+        raise CheckpointError(f"no complete checkpoint in {checkpointer.directory}")
+    try:
+        restored = checkpointer._manager.restore(
+            available[-1], args=ocp.args.Composite(history=ocp.args.StandardRestore())
+        )
+    except Exception as error:  # noqa: BLE001 - any failure means an unreadable checkpoint
+        raise checkpointer._unreadable(available[-1], error) from error
+    return {name: np.asarray(rows) for name, rows in restored["history"].items()}
+
+
 def _first_line(error: BaseException, limit: int = 300) -> str:
     text = str(error).strip().splitlines()
     text = text[0] if text else ""

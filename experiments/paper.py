@@ -1,6 +1,6 @@
 """The paper's experiments at the paper's budget, run piecewise on a GPU: plan, status, run, report.
 
-    python experiments/paper.py status                       # which runs of the plan are done, partial, missing
+    python experiments/paper.py status                       # runs done, partial (where they stand), missing
     python experiments/paper.py run --budget-s 540           # run the plan in order for 540 s, then stop
     python experiments/paper.py run --only antwall --budget-s 540
     python experiments/paper_report.py                       # tables and figures from the finished runs
@@ -185,15 +185,35 @@ def pack(root: Path = ROOT) -> Path | None:
 def status(root: Path = ROOT, only: tuple[str, ...] = (), plan: tuple[Entry, ...] = PLAN,
            overrides: dict[str, Any] | None = None) -> str:
     """A markdown table: every entry of the plan, done, partial or missing, with its iterations and GPU minutes."""
-    lines = ["| run | for | state | iterations | GPU min |", "|---|---|---|---|---|"]
+    lines = ["| run | for | state | iterations | GPU min | at the last checkpoint |", "|---|---|---|---|---|---|"]
     for entry in selected(only, plan):
         state, known = state_of(entry, root)
         done = known.get("iterations_done", known.get("iterations", 0))
         total = known.get("iterations", num_iterations(ALGORITHMS[entry.algo], config_of(entry, root, overrides)))
         gpu = f"{known['gpu_s'] / 60:.1f}" if "gpu_s" in known else ""
         done = done if state != "missing" else 0
-        lines.append(f"| {entry.key} | {entry.figure} | {state} | {done} / {total} | {gpu} |")
+        now = so_far(entry, root) if state == "partial" else ""
+        lines.append(f"| {entry.key} | {entry.figure} | {state} | {done} / {total} | {gpu} | {now} |")
     return "\n".join(lines)
+
+
+def so_far(entry: Entry, root: Path = ROOT) -> str:
+    """Where a partial run stands at its last checkpoint: the archive's best reward (mean ±
+    std over seeds) and how many seeds' best policy passes each of the task's yes/no tests
+    (past the wall, at the goal). Progress, not a result: the run has not spent its budget."""
+    from edocs_jax.checkpoint import read_history
+
+    try:
+        history = read_history(checkpoint_dir(entry, root))
+    except CheckpointError as error:
+        return f"unreadable: {str(error).splitlines()[0][:80]}"
+    best = history["best_reward"][-1]  # (seeds,)
+    parts = [f"best reward {np.mean(best):.4g} ± {np.std(best):.2g}"]
+    for name in ("best_past_wall", "best_reached_goal"):
+        if name in history:
+            passed = int(np.sum(history[name][-1] > 0))
+            parts.append(f"{name.removeprefix('best_').replace('_', ' ')} {passed}/{best.size}")
+    return "; ".join(parts)
 
 
 def selected(only: tuple[str, ...], plan: tuple[Entry, ...] = PLAN) -> list[Entry]:

@@ -36,6 +36,10 @@ def test_a_stopped_run_resumes_to_the_uninterrupted_result(tmp_path):
     table = paper.status(pieces, plan=PLAN, overrides=TINY)
     assert f"| point_maze/edocs | test | partial | {known['iterations_done']} / 6 |" in table
     assert "| point_maze/vanilla_es | test | missing | 0 / 12 |" in table
+    # The partial row says where the run stands: the uninterrupted run's best reward at that iteration.
+    uninterrupted = json.loads(paper.result_path(entry, whole).read_text())["metrics"]
+    best = [seed[known["iterations_done"] - 1] for seed in uninterrupted["best_reward"]]
+    assert f"best reward {np.mean(best):.4g} ± {np.std(best):.2g}" in table.splitlines()[2]
     assert paper.run_entry(entry, time.monotonic() + 3600, SEEDS, pieces, TINY)
     a, b = (json.loads(paper.result_path(entry, root).read_text()) for root in (whole, pieces))
     assert a["metrics"] == b["metrics"] and a["archive"] == b["archive"]
