@@ -141,3 +141,20 @@ def test_use_warp_swaps_the_physics_of_the_pipeline_env_under_the_task_wrappers(
     assert isinstance(inner._pipeline, Physics) and inner._pipeline.max_worlds == 7
     assert "_pipeline" not in vars(env) and "_pipeline" not in vars(env.env)  # not shadowed on a wrapper
     assert type(warp.pipeline_env(envs.make("antwall"))).__name__ == "AntWall"
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not warp.warp_installed(), reason="needs warp-lang (pip install -e '.[warp]')")
+def test_a_whole_edocs_run_trains_on_warp_physics_as_on_mjx_jax(monkeypatch):
+    """The trainer's loop (vmapped perturbations, evaluation, warm-up, archive) compiles and
+    runs with MJX-Warp physics (on the CPU, where MuJoCo-Warp also runs), spends the same
+    env steps and reaches about the same rewards as on MJX-JAX over 5-step episodes (the
+    Ant's one-iteration solvers differ by ~3e-3 there)."""
+    monkeypatch.setattr(warp, "cuda_available", lambda: True)
+    tiny = dict(episode_length=5, num_pairs=2, archive_size=6, num_generations=20, generations_per_iteration=2,
+                num_selected=2, novelty_k=2, hidden_sizes=(4,), quiet=True)
+    runs = {b: edocs_jax.train(Config.paper("antwall", backend=b, **tiny)) for b in ("mjx", "mjx_warp")}
+    jax_run, warp_run = runs["mjx"].metrics, runs["mjx_warp"].metrics
+    assert np.all(np.isfinite(warp_run["best_reward"])) and warp_run["nonfinite_episodes"][-1] == 0
+    np.testing.assert_array_equal(warp_run["env_steps"], jax_run["env_steps"])
+    np.testing.assert_allclose(warp_run["mean_reward"], jax_run["mean_reward"], rtol=2e-2)
