@@ -51,8 +51,19 @@ from edocs_jax.envs.base import WARP_BACKEND
 
 INSTALL_HINT = 'pip install "edocs-jax[warp]" (warp-lang 1.18, for mujoco-mjx 3.17)'
 CONTACT_MARGIN = 2.0  # pool slots per MJX-JAX contact slot: room for worlds with more active contacts
-SOLVER_OPTIONS = ("timestep", "iterations", "ls_iterations", "solver", "disableflags", "enableflags", "cone",
-                  "integrator", "tolerance", "ls_tolerance", "impratio")
+SOLVER_OPTIONS = (
+    "timestep",
+    "iterations",
+    "ls_iterations",
+    "solver",
+    "disableflags",
+    "enableflags",
+    "cone",
+    "integrator",
+    "tolerance",
+    "ls_tolerance",
+    "impratio",
+)
 
 
 def quiet_overflows() -> int:
@@ -106,7 +117,9 @@ def capacity_per_world(mj_model: Any) -> tuple[int, int]:
 class WarpPhysics:
     """The ``init`` / ``step`` of ``brax.mjx.pipeline``, on MJX-Warp (module docstring)."""
 
-    def __init__(self, sys: Any, max_worlds: int, margin: float = CONTACT_MARGIN):
+    def __init__(self, sys: Any, max_worlds: int, margin: float = CONTACT_MARGIN, graph_mode: Any = None):
+        """``graph_mode``: MJX's CUDA-graph capture mode (``warp.JaxCallableGraphMode``; None: MJX's
+        default, Warp capturing each call's graph); ``NONE`` launches every kernel, to time them."""
         from mujoco import mjx
 
         if max_worlds < 1:
@@ -115,7 +128,7 @@ class WarpPhysics:
         contacts, rows = capacity_per_world(self.mj_model)
         self.naconmax = max(1, int(np.ceil(margin * contacts * max_worlds)))
         self.njmax = max(1, int(np.ceil(margin * rows)))
-        model = mjx.put_model(self.mj_model, impl="warp")
+        model = mjx.put_model(self.mj_model, impl="warp", graph_mode=graph_mode)
         options = model.opt._impl.replace(warn_overflow=quiet_overflows())
         self.model = model.replace(opt=model.opt.replace(_impl=options))
         self._data = mjx.make_data(self.mj_model, impl="warp", naconmax=self.naconmax, njmax=self.njmax)
@@ -162,13 +175,15 @@ def pipeline_env(env: Any) -> Any:
     return env
 
 
-def use_warp(env: Any, max_worlds: int, allow_cpu: bool = False, margin: float = CONTACT_MARGIN) -> Any:
+def use_warp(
+    env: Any, max_worlds: int, allow_cpu: bool = False, margin: float = CONTACT_MARGIN, graph_mode: Any = None
+) -> Any:
     """Steps ``env`` (built with ``backend="mjx"``) on MJX-Warp from now on; returns ``env``.
 
     ``max_worlds``: the largest number of envs stepped at once (one vmapped batch, all seeds
-    together), which sizes the shared contact pool.
+    together), which sizes the shared contact pool. ``graph_mode``: see :class:`WarpPhysics`.
     """
     check_warp(allow_cpu)
     inner = pipeline_env(env)
-    inner._pipeline = WarpPhysics(inner.sys, max_worlds, margin)
+    inner._pipeline = WarpPhysics(inner.sys, max_worlds, margin, graph_mode)
     return env

@@ -17,6 +17,10 @@ table are rewritten after every row, so a run cut short still reports):
   the Ant and Humanoid, four on HalfCheetah: the implementations take different
   approximate steps, so trajectories part and only the statistics can agree) and, on
   AntWall, with the solver converged (50 iterations).
+- ``profile``: where a Warp AntWall episode's time goes (1 000 envs): with graph capture
+  off (``graph_mode=NONE``) every kernel launch is timed (``wp.timing_begin``); the sum of
+  kernel times against the episode's wall time separates GPU work from host time (each
+  Warp call from XLA runs a Python handler), and the costliest kernels are listed. GPU only.
 - ``edocs``: whole EDO-CS iterations at ``Config.paper(task)`` on each implementation
   (``measure.time_iterations``; HalfCheetah episodes cut to 200 steps), HalfCheetah first.
 
@@ -42,10 +46,10 @@ from edocs_jax import Config, envs  # noqa: E402
 from edocs_jax.envs import warp  # noqa: E402
 from edocs_jax.policy import ObsStats, make_policy  # noqa: E402
 from edocs_jax.rollout import run_episodes  # noqa: E402
-from experiments.bench_measures import measure_rollout, obs_size_of  # noqa: E402
+from experiments.bench_measures import bare_rollout, measure_rollout, obs_size_of  # noqa: E402
 from experiments.measure import time_iterations  # noqa: E402
 
-SECTIONS = ("agreement", "speed", "edocs")
+SECTIONS = ("agreement", "speed", "profile", "edocs")
 TASKS = ("antwall", "halfcheetah_fwdbwd", "humanoid")
 FULL = dict(policies=64, batches=(200, 6000, 5), other_batch=1000, other_length=200, reps=3, seeds=1)
 SMOKE = dict(policies=4, batches=(4, 8), other_batch=4, other_length=5, reps=1, seeds=1)
@@ -93,6 +97,42 @@ def agreement(task: str, policies: int, length: int, allow_cpu: bool, converged:
         behaviour_distance_worst=float(np.max(dist)),
     )
     return out
+
+
+def kernel_profile(task: str, batch: int, length: int, top: int = 12) -> dict[str, Any]:
+    """Warp's kernel times over one episode batch (graph capture off), against its wall time."""
+    import warp as wp
+
+    env = warp.use_warp(envs.make(task), batch, graph_mode=wp.JaxCallableGraphMode.NONE)
+    policy = make_policy(obs_size_of(env), env.action_size, (32, 32), True)
+    params = jax.vmap(policy.init_flat)(jax.random.split(jax.random.key(1), batch))
+    stats, keys = ObsStats.create(obs_size_of(env)), jax.random.split(jax.random.key(2), batch)
+    fn = jax.jit(bare_rollout(env, policy, length))
+    jax.block_until_ready(fn(params, stats, keys))  # compiles, loads Warp's modules
+    start = time.perf_counter()
+    jax.block_until_ready(fn(params, stats, keys))
+    uncaptured_s = time.perf_counter() - start
+    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+    start = time.perf_counter()
+    jax.block_until_ready(fn(params, stats, keys))
+    timed_s = time.perf_counter() - start
+    results = wp.timing_end()
+    kernels: dict[str, list[float]] = {}
+    for r in results:
+        kernels.setdefault(r.name, []).append(r.elapsed)
+    ranked = sorted(kernels.items(), key=lambda kv: -sum(kv[1]))
+    kernel_ms = sum(sum(v) for v in kernels.values())
+    return {
+        "task": task,
+        "batch": batch,
+        "episode_length": length,
+        "episode_s_uncaptured": uncaptured_s,
+        "episode_s_timed": timed_s,
+        "kernel_s": kernel_ms / 1e3,
+        "kernel_share": kernel_ms / 1e3 / timed_s,
+        "launches": len(results),
+        "kernels": [{"name": n, "launches": len(v), "ms": sum(v)} for n, v in ranked[:top]],
+    }
 
 
 def speed(task: str, batch: int, length: int, reps: int, allow_cpu: bool) -> dict[str, Any]:
@@ -150,6 +190,27 @@ def markdown(report: dict[str, Any]) -> str:
         ],
     )
     lines += table(
+        [
+            "task",
+            "envs",
+            "episode (s), captured off / timed",
+            "kernel time (s)",
+            "kernel share",
+            "launches",
+            "costliest kernels (ms)",
+        ],
+        report.get("profile", []),
+        lambda r: [
+            r["task"],
+            str(r["batch"]),
+            f"{r['episode_s_uncaptured']:.2f} / {r['episode_s_timed']:.2f}",
+            f"{r['kernel_s']:.2f}",
+            f"{r['kernel_share']:.2f}",
+            str(r["launches"]),
+            ", ".join(f"{k['name']} {k['ms']:.0f}" for k in r["kernels"][:4]),
+        ],
+    )
+    lines += table(
         ["task", "implementation", "L", "EDO-CS env steps/s", "s / iteration", "to the first iteration (s)"],
         report["edocs"],
         lambda r: [
@@ -186,6 +247,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "sizes": sizes,
         "agreement": [],
         "speed": [],
+        "profile": [],
         "edocs": [],
     }
     args.out.mkdir(parents=True, exist_ok=True)
@@ -215,6 +277,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     for task in TASKS:
         attempt("agreement", 60, lambda t=task: agreement(t, sizes["policies"], length_of[t], smoke))
     if not smoke:
+        attempt("profile", 60, lambda: kernel_profile("antwall", big, aw_length))
         for task in ("halfcheetah_fwdbwd", "antwall"):
             for impl in ("jax", "warp"):
                 attempt("edocs", 150, lambda t=task, i=impl: edocs_row(t, i, None if t == "antwall" else other_length))

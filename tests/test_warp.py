@@ -129,8 +129,8 @@ def test_the_solver_iteration_limit_does_not_print_but_the_capacity_overflows_st
 
 def test_use_warp_swaps_the_physics_of_the_pipeline_env_under_the_task_wrappers(monkeypatch):
     class Physics:
-        def __init__(self, sys, max_worlds, margin):
-            self.max_worlds = max_worlds
+        def __init__(self, sys, max_worlds, margin, graph_mode):
+            self.max_worlds, self.graph_mode = max_worlds, graph_mode
 
     monkeypatch.setattr(warp, "check_warp", lambda allow_cpu=False: None)
     monkeypatch.setattr(warp, "WarpPhysics", Physics)
@@ -139,6 +139,7 @@ def test_use_warp_swaps_the_physics_of_the_pipeline_env_under_the_task_wrappers(
     assert inner is not env and type(inner).__name__ == "Halfcheetah"
     warp.use_warp(env, 7)
     assert isinstance(inner._pipeline, Physics) and inner._pipeline.max_worlds == 7
+    assert inner._pipeline.graph_mode is None  # MJX's default capture
     assert "_pipeline" not in vars(env) and "_pipeline" not in vars(env.env)  # not shadowed on a wrapper
     assert type(warp.pipeline_env(envs.make("antwall"))).__name__ == "AntWall"
 
