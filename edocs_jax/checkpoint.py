@@ -193,24 +193,6 @@ def steps(directory: str | os.PathLike) -> list[int]:
     return sorted(int(s) for s in _orbax().utils.checkpoint_steps(path.absolute()))
 
 
-def read_history(directory: str | os.PathLike) -> dict[str, np.ndarray]:
-    """The metrics rows of the latest complete checkpoint in ``directory`` (one row per
-    iteration so far), read without the run's config: for reports on unfinished runs.
-    :class:`CheckpointError` when there is none or it cannot be read."""
-    ocp = _orbax()
-    checkpointer = Checkpointer(directory)
-    available = checkpointer.steps()
-    if not available:
-        raise CheckpointError(f"no complete checkpoint in {checkpointer.directory}")
-    try:
-        restored = checkpointer._manager.restore(
-            available[-1], args=ocp.args.Composite(history=ocp.args.StandardRestore())
-        )
-    except Exception as error:  # noqa: BLE001 - any failure means an unreadable checkpoint
-        raise checkpointer._unreadable(available[-1], error) from error
-    return {name: np.asarray(rows) for name, rows in restored["history"].items()}
-
-
 def _first_line(error: BaseException, limit: int = 300) -> str:
     text = str(error).strip().splitlines()
     text = text[0] if text else ""
@@ -280,6 +262,20 @@ class Checkpointer:
             found = meta.get("format") if isinstance(meta, dict) else type(meta).__name__
             raise self._unreadable(step, ValueError(f"unexpected meta (format {found!r}, expected {FORMAT})"))
         return meta
+
+    def read_history(self) -> dict[str, np.ndarray]:
+        """The metrics rows of the latest complete checkpoint (one row per iteration so far),
+        read without the run's config: for reports on unfinished runs. :class:`CheckpointError`
+        when there is none or it cannot be read."""
+        ocp = _orbax()
+        available = self.steps()
+        if not available:
+            raise CheckpointError(f"no complete checkpoint in {self.directory}")
+        try:
+            restored = self._manager.restore(available[-1], args=ocp.args.Composite(history=ocp.args.StandardRestore()))
+        except Exception as error:  # noqa: BLE001 - any failure means an unreadable checkpoint
+            raise self._unreadable(available[-1], error) from error
+        return {name: np.asarray(rows) for name, rows in restored["history"].items()}
 
     def check(self, signature: dict[str, Any], impl: str, step: int | None = None) -> tuple[int, dict[str, Any]]:
         """The step to resume (default: the latest) and its meta, once they are known to fit.

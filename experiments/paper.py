@@ -201,10 +201,10 @@ def so_far(entry: Entry, root: Path = ROOT) -> str:
     """Where a partial run stands at its last checkpoint: the archive's best reward (mean ±
     std over seeds) and how many seeds' best policy passes each of the task's yes/no tests
     (past the wall, at the goal). Progress, not a result: the run has not spent its budget."""
-    from edocs_jax.checkpoint import read_history
+    from edocs_jax.checkpoint import Checkpointer
 
     try:
-        history = read_history(checkpoint_dir(entry, root))
+        history = Checkpointer(checkpoint_dir(entry, root)).read_history()
     except CheckpointError as error:
         return f"unreadable: {str(error).splitlines()[0][:80]}"
     best = history["best_reward"][-1]  # (seeds,)
