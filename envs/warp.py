@@ -73,6 +73,11 @@ def quiet_overflows() -> int:
     return int(OverflowType.ALL & ~(OverflowType.ITERATIONS | OverflowType.LS_ITERATIONS))
 
 
+def with_overflow_warnings(model: Any, mask: int) -> Any:
+    """``model`` (an MJX-Warp ``mjx.Model``) printing only the overflows of ``mask`` (``OverflowType`` bits)."""
+    return model.replace(opt=model.opt.replace(_impl=model.opt._impl.replace(warn_overflow=mask)))
+
+
 def warp_installed() -> bool:
     """Whether ``warp-lang`` can be imported (without importing it)."""
     return importlib.util.find_spec("warp") is not None
@@ -129,8 +134,7 @@ class WarpPhysics:
         self.naconmax = max(1, int(np.ceil(margin * contacts * max_worlds)))
         self.njmax = max(1, int(np.ceil(margin * rows)))
         model = mjx.put_model(self.mj_model, impl="warp", graph_mode=graph_mode)
-        options = model.opt._impl.replace(warn_overflow=quiet_overflows())
-        self.model = model.replace(opt=model.opt.replace(_impl=options))
+        self.model = with_overflow_warnings(model, quiet_overflows())
         self._data = mjx.make_data(self.mj_model, impl="warp", naconmax=self.naconmax, njmax=self.njmax)
         self._fields = [f.name for f in dataclasses.fields(mjx.Data)]
 

@@ -111,8 +111,7 @@ def test_the_solver_iteration_limit_does_not_print_but_the_capacity_overflows_st
         physics = inner._pipeline
         assert physics.model.opt._impl.warn_overflow == warp.quiet_overflows()
         if mask is not None:
-            physics.model = physics.model.replace(
-                opt=physics.model.opt.replace(_impl=physics.model.opt._impl.replace(warn_overflow=mask)))
+            physics.model = warp.with_overflow_warnings(physics.model, mask)
         state = jax.jit(env.reset)(jax.random.key(0))
         step = jax.jit(env.step)
         for sign in (1.0, -1.0, 1.0):
