@@ -81,15 +81,20 @@ def bare_rollout(env: Any, policy: Any, length: int) -> Callable[[jax.Array, Obs
     return jax.vmap(episode, in_axes=(0, None, 0))
 
 
+def random_policies(env: Any, hidden: tuple[int, ...], batch: int) -> tuple[Any, jax.Array, ObsStats, jax.Array]:
+    """The benches' inputs: an MLP policy for ``env``, ``batch`` random parameter sets, fresh
+    observation statistics and ``batch`` reset keys (the same ones every call)."""
+    obs = obs_size_of(env)
+    policy = make_policy(obs, env.action_size, hidden, True)
+    params = jax.vmap(policy.init_flat)(jax.random.split(jax.random.key(1), batch))
+    return policy, params, ObsStats.create(obs), jax.random.split(jax.random.key(2), batch)
+
+
 def measure_rollout(
     env: Any, hidden: tuple[int, ...], batch: int, length: int, reps: int, which: str = "bare"
 ) -> dict[str, Any]:
     """Env steps/s of one batch of episodes, bare or through :func:`run_episodes`."""
-    obs, act = obs_size_of(env), env.action_size
-    policy = make_policy(obs, act, hidden, True)
-    params = jax.vmap(policy.init_flat)(jax.random.split(jax.random.key(1), batch))
-    stats = ObsStats.create(obs)
-    keys = jax.random.split(jax.random.key(2), batch)
+    policy, params, stats, keys = random_policies(env, hidden, batch)
     if which == "bare":
         fn = bare_rollout(env, policy, length)
     else:

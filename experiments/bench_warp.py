@@ -44,9 +44,8 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from edocs_jax import Config, envs  # noqa: E402
 from edocs_jax.envs import warp  # noqa: E402
-from edocs_jax.policy import ObsStats, make_policy  # noqa: E402
 from edocs_jax.rollout import run_episodes  # noqa: E402
-from experiments.bench_measures import bare_rollout, measure_rollout, obs_size_of  # noqa: E402
+from experiments.bench_measures import bare_rollout, measure_rollout, random_policies  # noqa: E402
 from experiments.measure import time_iterations  # noqa: E402
 
 SECTIONS = ("agreement", "speed", "profile", "edocs")
@@ -69,13 +68,10 @@ def agreement(task: str, policies: int, length: int, allow_cpu: bool, converged:
     results = {}
     for impl in ("jax", "warp"):
         env = make(task, impl, policies, allow_cpu, converged)
-        obs = obs_size_of(env)
-        policy = make_policy(obs, env.action_size, (32, 32), True)
-        params = jax.vmap(policy.init_flat)(jax.random.split(jax.random.key(1), policies))
-        keys = jax.random.split(jax.random.key(2), policies)
-        fn = jax.jit(lambda p, k, env=env, policy=policy: run_episodes(env, policy, p, ObsStats.create(obs), k, length))
+        policy, params, stats, keys = random_policies(env, (32, 32), policies)
+        fn = jax.jit(lambda p, s, k, env=env, policy=policy: run_episodes(env, policy, p, s, k, length))
         start = time.perf_counter()
-        episodes = jax.block_until_ready(fn(params, keys))
+        episodes = jax.block_until_ready(fn(params, stats, keys))
         out[f"{impl}_compile_and_run_s"] = time.perf_counter() - start
         results[impl] = (np.asarray(episodes.returns, np.float64), np.asarray(episodes.descriptors, np.float64))
     (rj, dj), (rw, dw) = results["jax"], results["warp"]
@@ -104,9 +100,7 @@ def kernel_profile(task: str, batch: int, length: int, top: int = 12) -> dict[st
     import warp as wp
 
     env = warp.use_warp(envs.make(task), batch, graph_mode=wp.JaxCallableGraphMode.NONE)
-    policy = make_policy(obs_size_of(env), env.action_size, (32, 32), True)
-    params = jax.vmap(policy.init_flat)(jax.random.split(jax.random.key(1), batch))
-    stats, keys = ObsStats.create(obs_size_of(env)), jax.random.split(jax.random.key(2), batch)
+    policy, params, stats, keys = random_policies(env, (32, 32), batch)
     fn = jax.jit(bare_rollout(env, policy, length))
     jax.block_until_ready(fn(params, stats, keys))  # compiles, loads Warp's modules
     start = time.perf_counter()
