@@ -148,26 +148,22 @@ class Bench:
 
     def antwall(self) -> Config:
         s = self.sizes
-        return Config.paper(
-            "antwall",
-            num_pairs=s.num_pairs,
-            generations_per_iteration=s.antwall_tprime,
-            num_generations=s.antwall_tprime * 100,
-            archive_size=s.antwall_archive,
-            episode_length=s.antwall_length,
-            hidden_sizes=s.hidden,
-        )
+        return self._paper("antwall", s.antwall_tprime, s.antwall_archive, s.antwall_length)
 
     def halfcheetah(self) -> Config:
         s = self.sizes
+        return self._paper("halfcheetah_fwdbwd", s.cheetah_tprime, s.cheetah_archive, s.cheetah_length)
+
+    def _paper(self, env: str, tprime: int, archive_size: int, episode_length: int) -> Config:
+        """``Config.paper(env)`` at this run's sizes (100 iterations' worth of generations)."""
         return Config.paper(
-            "halfcheetah_fwdbwd",
-            num_pairs=s.num_pairs,
-            generations_per_iteration=s.cheetah_tprime,
-            num_generations=s.cheetah_tprime * 100,
-            archive_size=s.cheetah_archive,
-            episode_length=s.cheetah_length,
-            hidden_sizes=s.hidden,
+            env,
+            num_pairs=self.sizes.num_pairs,
+            generations_per_iteration=tprime,
+            num_generations=tprime * 100,
+            archive_size=archive_size,
+            episode_length=episode_length,
+            hidden_sizes=self.sizes.hidden,
         )
 
 
