@@ -125,11 +125,11 @@ def train_seeds(
     iterations = num_iterations(get(config.algo), config)
     config = config.replace(seed=seeds[0], log_every=chunk_length(iterations, config.log_every))
     ctx, algorithm = build(config, env, num_seeds=len(seeds))
+    timings: dict[str, float] = {"build_s": time.perf_counter() - started}
     # Exactly the keys train() makes from each seed.
     keys = jax.random.wrap_key_data(jnp.stack([jax.random.key_data(jax.random.key(s)) for s in seeds]))
     warm_fn = jax.jit(jax.vmap(lambda key: warm_up(ctx, algorithm, key)))
     chunk_fn = jax.vmap(make_chunk(ctx, algorithm))
-    timings: dict[str, float] = {}
     store = None if config.checkpoint_dir is None else checkpoint_lib.Checkpointer(
         config.checkpoint_dir, config.checkpoint_keep
     )

@@ -7,7 +7,8 @@ table are rewritten after every row, so a run cut short still reports):
 
 - ``speed``: the bare rollout (policy in the loop, as ``bench.py``'s ceiling) of both
   implementations, env steps/s and their ratio: at 1 000 envs on AntWall, HalfCheetah and
-  Humanoid (episodes cut to 200 steps but on AntWall), then at 200 (the one-parent batch),
+  Humanoid (episodes cut to 200 steps but on AntWall), and on the Ant without AntWall's
+  walls (400 steps), then at 200 (the one-parent batch),
   6 000 (six seeds) and 5 envs on AntWall and at 200 on HalfCheetah.
 - ``agreement``: 64 random policies (32×32 tanh MLP, fresh observation statistics) rolled
   out once with each implementation from the same reset keys, ``rollout.run_episodes``:
@@ -268,6 +269,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     big, small = sizes["other_batch"], sizes["batches"][0]
     for task in TASKS:
         attempt("speed", 50, lambda t=task: speed(t, big, length_of[t], sizes["reps"], smoke))
+    # The same Ant without AntWall's wall boxes: whether the walls' collisions are what
+    # Warp pays for on AntWall.
+    attempt("speed", 50, lambda: speed("ant", big, aw_length, sizes["reps"], smoke))
     for task in TASKS:
         attempt("agreement", 60, lambda t=task: agreement(t, sizes["policies"], length_of[t], smoke))
     if not smoke:

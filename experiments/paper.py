@@ -285,6 +285,7 @@ def run_entry(
     if snapshots is not None and result.resumed_from is not None:
         snapshots[:] = sorted({s["iteration"]: s for s in snapshots}.values(), key=lambda s: s["iteration"])
     spent = time.monotonic() - started
+    print(f"  {entry.key}: timings {format_timings(result.timings)}", flush=True)
     known = read_json(progress_path(entry, root), {"gpu_s": 0.0, "calls": 0})
     known.update(
         gpu_s=known["gpu_s"] + spent,
@@ -301,6 +302,12 @@ def run_entry(
     shutil.rmtree(ckpt, ignore_errors=True)
     print(f"  {entry.key}: finished in {known['gpu_s'] / 60:.1f} GPU min over {known['calls']} call(s)", flush=True)
     return True
+
+
+def format_timings(timings: dict[str, float]) -> str:
+    """``train_seeds``' timings, one line: where a call's seconds before its first chunk went
+    (restore, warm-up, compile) and the loop's."""
+    return ", ".join(f"{k} {v:.1f} s" for k, v in sorted(timings.items()))
 
 
 def rounded(x: Any, digits: int = 6) -> Any:
