@@ -23,6 +23,10 @@ exceeded; results are written after every section, so a run cut short still repo
 - ``selection``: one EDO-CS selection call (K-means, picks, bandit) at archive sizes
   20 ... 100 000, as a jitted call on device-resident state (its time includes one
   dispatch, so it is an upper bound on its cost inside the loop).
+- ``flags``: the bare AntWall rollout at the evaluation's, the peer's and EDO-CS's batch
+  with XLA's while loops and conditionals as CUDA graphs (command buffers), beside the
+  same probe without them, each in a fresh process; both also time two programs at once
+  (whether a second latency-bound run fills the first's idle GPU time).
 - ``halfcheetah``: the bare HalfCheetah rollout at Brax's MJX settings and at the Ant's
   (Newton, 1 solver iteration, 4 line-search iterations, no Euler damping), and how far
   the returns of the same policies move between the two.
@@ -235,12 +239,19 @@ def selection(b: Bench) -> None:
 
 
 def flags(b: Bench) -> None:
-    """The bare rollout at the evaluation's, the peer's and EDO-CS's batch, while loops as CUDA graphs."""
+    """The bare rollout at the evaluation's, the peer's and EDO-CS's batch, while loops as CUDA
+    graphs against the same probe without the flags (side by side, each in a fresh process);
+    each probe also runs two programs at once."""
     batches = [b.sizes.num_selected, 2 * b.sizes.num_pairs, b.batch]
     out = b.section("flags")
     out["flags"] = COMMAND_BUFFER_FLAGS
-    timeout = max(b.left() - 5, 10)
-    out["rows"] = m.run_probe(os.path.abspath(__file__), batches, COMMAND_BUFFER_FLAGS, b.cpu_smoke, timeout)
+    script = os.path.abspath(__file__)
+    out["baseline_rows"] = m.run_probe(script, batches, "", b.cpu_smoke, max(b.left() / 2 - 5, 10))
+    out["rows"] = m.run_probe(script, batches, COMMAND_BUFFER_FLAGS, b.cpu_smoke, max(b.left() - 5, 10))
+    base = {r["batch"]: r for r in out["baseline_rows"] if "batch" in r}
+    for r in out["rows"]:
+        if r.get("batch") in base:
+            r["speedup"] = r["steps_per_s"] / base[r["batch"]]["steps_per_s"]
     b.put("flags", "flags", out)
 
 
@@ -328,7 +339,7 @@ SECTIONS: dict[str, tuple[Callable[[Bench], None], float]] = {
     "peer": (peer, 100),
     "seeds": (seeds, 120),
     "selection": (selection, 30),
-    "flags": (flags, 60),
+    "flags": (flags, 120),
     "halfcheetah": (halfcheetah, 60),
     "scale": (scale, 30),
     "memory": (memory, 5),

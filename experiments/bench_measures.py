@@ -120,13 +120,40 @@ def measure_rollout(
     }
 
 
+def concurrent_seconds(fn: Callable[[], Any], programs: int) -> float:
+    """Wall seconds of ``programs`` calls of ``fn`` (a compiled program) made at once from as many
+    threads. A latency-bound program leaves the GPU idle while the host waits on its while
+    loops' predicates; a second program in flight can fill those gaps."""
+    import concurrent.futures
+
+    with concurrent.futures.ThreadPoolExecutor(programs) as pool:
+        start = time.perf_counter()
+        for future in [pool.submit(lambda: block(fn())) for _ in range(programs)]:
+            future.result()
+        return time.perf_counter() - start
+
+
 def probe_rollouts(batches: list[int], sizes: Any) -> None:
-    """The bare AntWall rollout at each batch, one JSON line each (run under other XLA flags)."""
+    """The bare AntWall rollout at each batch, one JSON line each (run under other XLA flags);
+    also two of the same programs at once (``two_at_once_speedup``: 2 × one's time over the
+    pair's wall time; 2 means the second ran for free)."""
     env = make_env("antwall")
     for B in batches:
-        r = measure_rollout(env, sizes.hidden, B, sizes.antwall_length, max(1, sizes.rollout_reps - 1))
-        r.pop("returns")
-        print("PROBE " + json.dumps({k: r[k] for k in ("batch", "steps_per_s", "seconds", "compile_s")}), flush=True)
+        policy, params, stats, keys = random_policies(env, sizes.hidden, B)
+        compiled, compile_s, _ = compile_fn(bare_rollout(env, policy, sizes.antwall_length), params, stats, keys)
+        call = lambda: compiled(params, stats, keys)  # noqa: E731
+        block(call())  # warm
+        seconds = median(timed(call, max(1, sizes.rollout_reps - 1)))
+        pair_s = median([concurrent_seconds(call, 2) for _ in range(max(1, sizes.rollout_reps - 1))])
+        row = {
+            "batch": B,
+            "steps_per_s": B * sizes.antwall_length / seconds,
+            "seconds": seconds,
+            "compile_s": compile_s,
+            "two_at_once_s": pair_s,
+            "two_at_once_speedup": 2 * seconds / pair_s,
+        }
+        print("PROBE " + json.dumps(row), flush=True)
 
 
 def run_probe(script: str, batches: list[int], flags: str, cpu_smoke: bool, timeout: float) -> list[dict[str, Any]]:
