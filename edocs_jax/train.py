@@ -142,6 +142,10 @@ def build(config: Config, env: Any = None, num_seeds: int = 1) -> tuple[Context,
 def make_chunk(ctx: Context, algorithm: selection.Algorithm) -> Callable[[LoopState], tuple[LoopState, dict]]:
     """A pure function running ``log_every`` iterations (those past the budget skipped)."""
 
+    # Jitted so that it is traced once: the shapes of its metrics (for the skipped
+    # iterations' zeros) come from the same trace as the scan's body, which otherwise
+    # doubles the time to trace a chunk (most of the MJX tasks' time before compiling).
+    @jax.jit
     def step(state: LoopState, _):
         return iteration(ctx, algorithm, state)
 
