@@ -204,3 +204,27 @@ def test_step_counter_is_exact_past_float32_and_int32_limits():
     high, low = (int(x) for x in counter)
     assert high * 2**24 + low == 3 * (2**31 - 2**24 - 1)
     assert float(total_steps(counter)) == pytest.approx(3 * (2**31 - 2**24 - 1), rel=1e-7)
+
+
+def test_a_chunk_traces_its_iteration_once(monkeypatch):
+    """The skipped iterations' metric shapes come from the scan body's own trace: tracing an
+    MJX iteration is most of the time before compiling, so a second trace would double it."""
+    import importlib
+
+    from edocs_jax.loop import warm_up
+
+    train_lib = importlib.import_module("edocs_jax.train")  # the module; edocs_jax.train is the function
+
+    traced = []
+
+    def counting(ctx, algorithm, state):
+        traced.append(1)
+        return train_lib.loop_iteration(ctx, algorithm, state)
+
+    ctx, algorithm = train_lib.build(Config(**{**TINY, "log_every": 3}))
+    monkeypatch.setattr(train_lib, "loop_iteration", train_lib.iteration, raising=False)
+    monkeypatch.setattr(train_lib, "iteration", counting)
+    state = jax.eval_shape(lambda key: warm_up(ctx, algorithm, key), jax.random.key(0))
+    _, metrics = jax.eval_shape(train_lib.make_chunk(ctx, algorithm), state)
+    assert len(traced) == 1
+    assert metrics["best_reward"].shape == (3,)  # one row per iteration of the chunk
