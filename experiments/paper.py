@@ -3,6 +3,7 @@
     python experiments/paper.py status                       # runs done, partial (where they stand), missing
     python experiments/paper.py run --budget-s 540           # run the plan in order for 540 s, then stop
     python experiments/paper.py run --only antwall --budget-s 540
+    python experiments/paper.py run --only antwall/vanilla_es antwall/nsr_es --concurrent 2   # two at once
     python experiments/paper_report.py                       # tables and figures from the finished runs
     python experiments/paper.py pack                         # partial runs' checkpoints -> partial.tgz (commit it)
 
@@ -35,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import base64
+import concurrent.futures as concurrent_lib
 import dataclasses
 import json
 import os
@@ -42,6 +44,7 @@ import platform
 import shutil
 import sys
 import tarfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -232,18 +235,44 @@ def run(
     plan: tuple[Entry, ...] = PLAN,
     overrides: dict[str, Any] | None = None,
     start_margin_s: float = START_MARGIN_S,
+    concurrent: int = 1,
 ) -> None:
-    """Runs the plan's unfinished entries in order until ``budget_s`` seconds have passed."""
+    """Runs the plan's unfinished entries in order until ``budget_s`` seconds have passed.
+
+    ``concurrent``: how many entries run at once, each from its own thread (its own program
+    and checkpoints). A latency-bound run (a one-parent algorithm: 200 rollouts a generation)
+    leaves the GPU idle while the host waits on MJX's solver loops, and a second run in
+    flight fills that time; a run that fills the GPU (K·2n = 1 000 rollouts × 6 seeds) gains
+    nothing from company.
+    """
+    if concurrent < 1:
+        raise ValueError(f"concurrent = {concurrent} is invalid: the number of runs at once, >= 1")
     deadline = time.monotonic() + budget_s
-    for entry in selected(only, plan):
-        if state_of(entry, root)[0] == "done":
-            continue
-        left = deadline - time.monotonic()
-        if left < start_margin_s:
-            print(f"{left:.0f} s left: not starting {entry.key}", flush=True)
-            return
-        if not run_entry(entry, deadline, seeds, root, overrides):
-            return
+    queue = [e for e in selected(only, plan) if state_of(e, root)[0] != "done"]
+    lock = threading.Lock()
+
+    def next_entry() -> Entry | None:
+        with lock:
+            if not queue:
+                return None
+            left = deadline - time.monotonic()
+            if left < start_margin_s:
+                print(f"{left:.0f} s left: not starting {', '.join(e.key for e in queue)}", flush=True)
+                queue.clear()
+                return None
+            return queue.pop(0)
+
+    def worker() -> None:
+        # An entry that stops before its end stopped for the deadline: so does its worker.
+        while (entry := next_entry()) is not None and run_entry(entry, deadline, seeds, root, overrides):
+            pass
+
+    if concurrent == 1:
+        worker()
+        return
+    with concurrent_lib.ThreadPoolExecutor(concurrent, thread_name_prefix="paper-run") as pool:
+        for future in [pool.submit(worker) for _ in range(concurrent)]:
+            future.result()
 
 
 def run_entry(
@@ -406,6 +435,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--budget-s", type=float, default=540.0, help="wall-clock seconds for `run` (default 540)")
     parser.add_argument("--only", nargs="*", default=(), help="envs, run labels, env/label keys or figures to keep")
     parser.add_argument("--seeds", type=int, nargs="*", default=PAPER_SEEDS, help="seeds (default: 2016-2021)")
+    parser.add_argument("--concurrent", type=int, default=1,
+                        help="runs at once, each in its own thread (default 1; for latency-bound one-parent runs)")
     parser.add_argument("--root", type=Path, default=ROOT, help="results folder (default results/paper)")
     parser.add_argument("--set", nargs="*", default=(), metavar="FIELD=VALUE",
                         help="Config fields over the paper's (smoke runs; use another --root)")
@@ -418,7 +449,7 @@ def main(argv: list[str] | None = None) -> None:
     elif args.command == "status":
         print(status(args.root, only, overrides=overrides))
     else:
-        run(args.budget_s, only, tuple(args.seeds), args.root, overrides=overrides)
+        run(args.budget_s, only, tuple(args.seeds), args.root, overrides=overrides, concurrent=args.concurrent)
         print(status(args.root, only, overrides=overrides))
 
 

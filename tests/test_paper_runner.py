@@ -97,3 +97,14 @@ def test_the_antwall_table_counts_seeds_past_the_wall_and_names_what_is_owed():
     row = next(line for line in table.splitlines() if line.startswith("| edocs |"))
     assert row == "| edocs | -2000 ± 1e+03 | 1 / 2 | 6 ± 4 | 3000 gen. (100%), 240M steps/seed | 10.0 |"
     assert "| vanilla_es | owed |" in table
+
+
+def test_runs_made_at_once_equal_runs_made_one_after_the_other(tmp_path):
+    one, two = tmp_path / "one", tmp_path / "two"
+    paper.run(3600, seeds=SEEDS, root=one, plan=PLAN, overrides=TINY)
+    paper.run(3600, seeds=SEEDS, root=two, plan=PLAN, overrides=TINY, concurrent=2)
+    for entry in PLAN:
+        a, b = (json.loads(paper.result_path(entry, root).read_text()) for root in (one, two))
+        assert a["metrics"] == b["metrics"] and a["archive"] == b["archive"], entry.key
+    with pytest.raises(ValueError, match="concurrent = 0 is invalid"):
+        paper.run(3600, seeds=SEEDS, root=tmp_path / "none", plan=PLAN, overrides=TINY, concurrent=0)
