@@ -172,27 +172,37 @@ def test_env_breaking_the_contract_is_refused_with_the_contract(env, match):
     assert "State.info['descriptor']" in str(error.value)
 
 
-def test_edocs_escapes_the_deceptive_maze_where_vanilla_es_stays_trapped():
-    """The paper's §4.1 claim on the tiny AntWall: within the same budget of ES
-    generations, EDO-CS gets past the trap in most of 8 seeds, Vanilla ES in few.
+# The paper's §4.1 claim on the deceptive point maze: within the same budget of ES
+# generations, EDO-CS gets past the trap in most of 8 seeds, Vanilla ES in few. A change in
+# the last bits of any float (the number of seeds vmapped included) sends single runs
+# elsewhere: at T = 1000 (in all, K = 5), EDO-CS escaped in 3 to 6 of 8 seeds depending on
+# such bits, at T = 1500 in 7 of 8 both times, Vanilla ES in 1 of 8 throughout. The two
+# algorithms are two tests, so that two workers run them side by side.
+MAZE_BUDGET = dict(num_generations=1500, num_pairs=50, log_every=10, quiet=True)
+MAZE_SEEDS = list(range(8))
 
-    A change in the last bits of any float (the number of seeds vmapped included) sends
-    single runs elsewhere: at T = 1000 (in all, K = 5), EDO-CS escaped in 3 to 6 of 8 seeds depending on
-    such bits, at T = 1500 in 7 of 8 both times, Vanilla ES in 1 of 8 throughout."""
+
+def best_goal_distances(algo: str) -> np.ndarray:
+    """Per seed, how far from the goal the best policy ends; checks the run's budget."""
     from edocs_jax.multi import train_seeds
 
-    budget = dict(num_generations=1500, num_pairs=50, log_every=10, quiet=True)
-    seeds = list(range(8))
-    edocs = train_seeds(Config(algo="edocs", **budget), seeds)
-    vanilla = train_seeds(Config(algo="vanilla_es", **budget), seeds)
-    radius = envs.make("point_maze").goal_radius
-    escaped_edocs = edocs.metrics["best_goal_distance"][:, -1] < radius
-    escaped_vanilla = vanilla.metrics["best_goal_distance"][:, -1] < radius
-    assert escaped_edocs.sum() >= 6, edocs.metrics["best_goal_distance"][:, -1]
-    assert escaped_vanilla.sum() <= 2, vanilla.metrics["best_goal_distance"][:, -1]
-    # Sample-fair: the two spent the same environment steps, up to evaluation episodes.
-    ratio = vanilla.metrics["env_steps"][:, -1] / edocs.metrics["env_steps"][:, -1]
-    assert np.all((ratio > 0.95) & (ratio < 1.05))
+    runs = train_seeds(Config(algo=algo, **MAZE_BUDGET), MAZE_SEEDS)
+    # Sample-fair: every algorithm spends the same perturbation episodes (T · 2n), plus its
+    # offspring's evaluation episodes (under 5 % more).
+    perturbation_episodes = MAZE_BUDGET["num_generations"] * 2 * MAZE_BUDGET["num_pairs"]
+    episodes = runs.metrics["episodes"][:, -1]
+    assert np.all((episodes >= perturbation_episodes) & (episodes < 1.05 * perturbation_episodes)), episodes
+    return runs.metrics["best_goal_distance"][:, -1]
+
+
+def test_edocs_escapes_the_deceptive_maze_in_most_seeds():
+    distance = best_goal_distances("edocs")
+    assert np.sum(distance < envs.make("point_maze").goal_radius) >= 6, distance
+
+
+def test_vanilla_es_stays_trapped_in_the_deceptive_maze_in_most_seeds():
+    distance = best_goal_distances("vanilla_es")
+    assert np.sum(distance < envs.make("point_maze").goal_radius) <= 2, distance
 
 
 def test_step_counter_is_exact_past_float32_and_int32_limits():
