@@ -91,9 +91,18 @@ def random_policies(env: Any, hidden: tuple[int, ...], batch: int) -> tuple[Any,
 
 
 def measure_rollout(
-    env: Any, hidden: tuple[int, ...], batch: int, length: int, reps: int, which: str = "bare"
+    env: Any,
+    hidden: tuple[int, ...],
+    batch: int,
+    length: int,
+    reps: int,
+    which: str = "bare",
+    two_at_once: bool = False,
 ) -> dict[str, Any]:
-    """Env steps/s of one batch of episodes, bare or through :func:`run_episodes`."""
+    """Env steps/s of one batch of episodes, bare or through :func:`run_episodes`.
+
+    ``two_at_once``: also the wall time of two calls made at once (:func:`concurrent_seconds`)
+    and ``two_at_once_speedup``, 2 × one call's time over the pair's (2: the second ran free)."""
     policy, params, stats, keys = random_policies(env, hidden, batch)
     if which == "bare":
         fn = bare_rollout(env, policy, length)
@@ -106,6 +115,10 @@ def measure_rollout(
     returns = block(compiled(params, stats, keys))  # warm
     times = timed(lambda: compiled(params, stats, keys), reps)
     t = median(times)
+    pair: dict[str, float] = {}
+    if two_at_once:
+        pair_s = median([concurrent_seconds(lambda: compiled(params, stats, keys), 2) for _ in range(reps)])
+        pair = {"two_at_once_s": pair_s, "two_at_once_speedup": 2 * t / pair_s}
     return {
         "which": which,
         "batch": batch,
@@ -117,6 +130,7 @@ def measure_rollout(
         "memory": memory,
         "mean_return": float(jnp.nanmean(returns)),
         "returns": np.asarray(returns),
+        **pair,
     }
 
 
@@ -134,26 +148,14 @@ def concurrent_seconds(fn: Callable[[], Any], programs: int) -> float:
 
 
 def probe_rollouts(batches: list[int], sizes: Any) -> None:
-    """The bare AntWall rollout at each batch, one JSON line each (run under other XLA flags);
-    also two of the same programs at once (``two_at_once_speedup``: 2 × one's time over the
-    pair's wall time; 2 means the second ran for free)."""
+    """The bare AntWall rollout at each batch, one JSON line each (run under other XLA flags),
+    with two of the same programs at once (see :func:`measure_rollout`'s ``two_at_once``)."""
     env = make_env("antwall")
+    fields = ("batch", "steps_per_s", "seconds", "compile_s", "two_at_once_s", "two_at_once_speedup")
+    reps = max(1, sizes.rollout_reps - 1)
     for B in batches:
-        policy, params, stats, keys = random_policies(env, sizes.hidden, B)
-        compiled, compile_s, _ = compile_fn(bare_rollout(env, policy, sizes.antwall_length), params, stats, keys)
-        call = lambda: compiled(params, stats, keys)  # noqa: E731
-        block(call())  # warm
-        seconds = median(timed(call, max(1, sizes.rollout_reps - 1)))
-        pair_s = median([concurrent_seconds(call, 2) for _ in range(max(1, sizes.rollout_reps - 1))])
-        row = {
-            "batch": B,
-            "steps_per_s": B * sizes.antwall_length / seconds,
-            "seconds": seconds,
-            "compile_s": compile_s,
-            "two_at_once_s": pair_s,
-            "two_at_once_speedup": 2 * seconds / pair_s,
-        }
-        print("PROBE " + json.dumps(row), flush=True)
+        r = measure_rollout(env, sizes.hidden, B, sizes.antwall_length, reps, two_at_once=True)
+        print("PROBE " + json.dumps({k: r[k] for k in fields}), flush=True)
 
 
 def run_probe(script: str, batches: list[int], flags: str, cpu_smoke: bool, timeout: float) -> list[dict[str, Any]]:

@@ -225,14 +225,13 @@ def test_a_chunk_traces_its_iteration_once(monkeypatch):
 
     train_lib = importlib.import_module("edocs_jax.train")  # the module; edocs_jax.train is the function
 
-    traced = []
+    traced, iteration = [], train_lib.iteration
 
     def counting(ctx, algorithm, state):
         traced.append(1)
-        return train_lib.loop_iteration(ctx, algorithm, state)
+        return iteration(ctx, algorithm, state)
 
     ctx, algorithm = train_lib.build(Config(**{**TINY, "log_every": 3}))
-    monkeypatch.setattr(train_lib, "loop_iteration", train_lib.iteration, raising=False)
     monkeypatch.setattr(train_lib, "iteration", counting)
     state = jax.eval_shape(lambda key: warm_up(ctx, algorithm, key), jax.random.key(0))
     _, metrics = jax.eval_shape(train_lib.make_chunk(ctx, algorithm), state)
