@@ -366,6 +366,20 @@ def run_one(
     return out, {k: v[-1] for k, v in result.metrics.items() if v.ndim == 1}, paths
 
 
+def cpu_note(env_name: str, platform: str) -> str | None:
+    """A line for a physics task about to run on the CPU: a plain ``pip install`` gets JAX's
+    CPU-only jaxlib, so a user with an NVIDIA GPU would otherwise wait hours without knowing
+    why. None for the point masses (meant for the CPU) and on an accelerator."""
+    from edocs_jax import envs
+
+    if platform != "cpu" or env_name not in envs.PHYSICS_TASKS:
+        return None
+    return (
+        f"note: JAX sees no GPU, so {env_name} runs on the CPU, where an iteration of the paper's settings "
+        'takes minutes; on an NVIDIA GPU install JAX\'s CUDA wheels: pip install -e ".[cuda12]"'
+    )
+
+
 def main(argv: list[str] | None = None) -> Path:
     """Parses the command line, runs it, prints the summary; returns the results folder."""
     try:
@@ -383,6 +397,11 @@ def _main(argv: list[str] | None) -> Path:
         env = make_env(config)
     except (ValueError, RuntimeError) as error:  # a backend the task or this machine cannot run
         raise UsageError(str(error)) from None
+    import jax
+
+    note = cpu_note(config.env, jax.default_backend())
+    if note is not None:
+        print(note, file=sys.stderr, flush=True)
     resume = "auto" if args.auto_resume else args.resume
     other = compare_algo(args, config)
     out, final, paths = run_one(args, config, env, resume, checkpoints=True)

@@ -142,3 +142,11 @@ def test_quick_sweep_honours_envs():
     quick = sweep.quick_sweep(sweep.Sweep(quick=True, envs=("four_peaks",)))
     assert quick.envs == ("four_peaks",) and quick.algos == sweep.QUICK_ALGOS
     assert sweep.quick_sweep(sweep.Sweep(quick=True)).envs == ("point_maze",)
+
+
+def test_a_physics_task_on_the_cpu_says_how_to_get_the_gpu_wheels():
+    note = cli.cpu_note("antwall", "cpu")
+    assert note is not None and '".[cuda12]"' in note and "antwall" in note
+    assert cli.cpu_note("antwall", "gpu") is None
+    assert cli.cpu_note("point_maze", "cpu") is None  # the point masses are meant for the CPU
+    assert all(cli.cpu_note(name, "cpu") for name in envs.PHYSICS_TASKS)
