@@ -37,6 +37,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -115,6 +116,45 @@ def differences(saved: dict[str, Any], current: dict[str, Any]) -> list[str]:
                 prefix = "Config." if section == "config" else ""
                 lines.append(f"{prefix}{name}: {before!r} in the checkpoint, {after!r} now")
     return lines
+
+
+# -- metrics of older checkpoints ------------------------------------------------------------
+
+# Before the task scores were reported two ways (edocs_jax.envs.base.EpisodeMetric), the
+# extreme over the archive of a score ``x`` was stored as ``best_x``; it is now
+# ``archive_<max|min|any>_x``, beside ``best_policy_x``, the highest-reward policy's score,
+# which those checkpoints did not record (its rows before the resume are NaN).
+_ARCHIVE_NAME = re.compile(r"archive_(?:max|min|any)_(?P<score>.+)")
+_BEST_POLICY_NAME = re.compile(r"best_policy_(?P<score>.+)")
+LEGACY_ARCHIVE_NAMES = {
+    "best_goal_distance": "archive_min_goal_distance",
+    "best_past_wall": "archive_any_past_wall",
+    "best_reached_goal": "archive_any_reached_goal",
+    "best_fwd": "archive_max_fwd",
+    "best_bwd": "archive_max_bwd",
+}
+"""The old names of the bundled tasks' archive-wide scores, for reading old histories without
+the run's env (:meth:`Checkpointer.read_history`)."""
+
+
+def metric_sources(wanted: set[str], saved: set[str]) -> tuple[dict[str, str], set[str]]:
+    """Which stored metric each of this run's metrics is restored from, and which of them a
+    checkpoint of the older names did not record.
+
+    A metric stored under its own name is read from it; ``archive_<r>_x`` absent from an
+    older checkpoint is read from its ``best_x``, and ``best_policy_x`` is then unrecorded.
+    """
+    sources, unrecorded = {}, set()
+    for name in sorted(wanted):
+        if name in saved:
+            sources[name] = name
+            continue
+        archive, best_policy = _ARCHIVE_NAME.fullmatch(name), _BEST_POLICY_NAME.fullmatch(name)
+        if archive and f"best_{archive['score']}" in saved:
+            sources[name] = f"best_{archive['score']}"
+        elif best_policy and f"best_{best_policy['score']}" in saved:
+            unrecorded.add(name)
+    return sources, unrecorded
 
 
 # -- the state as flat arrays ---------------------------------------------------------------
@@ -275,7 +315,8 @@ class Checkpointer:
             restored = self._manager.restore(available[-1], args=ocp.args.Composite(history=ocp.args.StandardRestore()))
         except Exception as error:  # noqa: BLE001 - any failure means an unreadable checkpoint
             raise self._unreadable(available[-1], error) from error
-        return {name: np.asarray(rows) for name, rows in restored["history"].items()}
+        history = {name: np.asarray(rows) for name, rows in restored["history"].items()}
+        return {LEGACY_ARCHIVE_NAMES.get(name, name): rows for name, rows in history.items()}
 
     def check(self, signature: dict[str, Any], impl: str, step: int | None = None) -> tuple[int, dict[str, Any]]:
         """The step to resume (default: the latest) and its meta, once they are known to fit.
@@ -334,9 +375,11 @@ class Checkpointer:
                 f"run's (written by another version of the code, or for another env): {mismatch}"
             )
         rows = int(meta["iteration"])
-        if set(meta.get("metrics", {})) != set(metric_rows):
+        saved_names = set(meta.get("metrics", {}))
+        sources, unrecorded = metric_sources(set(metric_rows), saved_names)
+        if set(sources.values()) != saved_names or set(sources) | unrecorded != set(metric_rows):
             raise CheckpointError(
-                f"cannot resume from {self.directory / str(step)}: its metrics {sorted(meta.get('metrics', {}))} "
+                f"cannot resume from {self.directory / str(step)}: its metrics {sorted(saved_names)} "
                 f"are not this run's {sorted(metric_rows)} (written by another version of the code)"
             )
         state_target = {
@@ -345,9 +388,9 @@ class Checkpointer:
             if int(np.prod(leaf["shape"], dtype=np.int64))
         }
         history_target = {
-            k: jax.ShapeDtypeStruct((rows, *s.shape), s.dtype)
+            sources[k]: jax.ShapeDtypeStruct((rows, *s.shape), s.dtype)
             for k, s in metric_rows.items()
-            if rows * int(np.prod(s.shape, dtype=np.int64))
+            if k in sources and rows * int(np.prod(s.shape, dtype=np.int64))
         }
         try:
             items = self._manager.restore(
@@ -361,7 +404,9 @@ class Checkpointer:
             raise self._unreadable(step, error) from error
         state = unflatten_state(items["state"], abstract_state, meta["key_impl"])
         metrics = {
-            k: np.asarray(items["history"][k]) if k in history_target else np.zeros((rows, *s.shape), s.dtype)
+            k: np.asarray(items["history"][sources[k]])
+            if sources.get(k) in history_target
+            else np.full((rows, *s.shape), np.nan if k in unrecorded else 0, s.dtype)
             for k, s in metric_rows.items()
         }
         held = np.asarray(jax.device_get(state.iteration))  # (), or (S,) for train_seeds' stacked state

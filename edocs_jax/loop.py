@@ -257,10 +257,23 @@ def iteration_metrics(
         "selected": selection.indices,
         "offspring_rewards": offspring.rewards,
     }
-    for i, metric in enumerate(ctx.spec.eval_metrics):
+    return {**metrics, **task_scores(archive, ctx.spec.eval_metrics)}
+
+
+def task_scores(archive: archive_lib.Archive, eval_metrics: tuple) -> dict[str, jax.Array]:
+    """The task's scores of the archive, two ways (``envs.base.EpisodeMetric``): the extreme
+    over the whole archive (``archive_<r>_<score>``), and the score of the highest-reward
+    policy (``best_policy_<score>``), the policy whose reward is ``best_reward``.
+
+    NaN rewards are passed over, as ``nanmax`` passes over them; a tie goes to the lowest slot.
+    """
+    best_slot = jnp.argmax(jnp.where(archive.valid & ~jnp.isnan(archive.rewards), archive.rewards, -jnp.inf))
+    scores = {}
+    for i, metric in enumerate(eval_metrics):
         values = jnp.where(archive.valid, archive.extras[:, i], jnp.nan)
-        metrics[f"best_{metric.name}"] = jnp.nanmax(values) if metric.archive == "max" else jnp.nanmin(values)
-    return metrics
+        scores[metric.archive_name] = jnp.nanmin(values) if metric.archive == "min" else jnp.nanmax(values)
+        scores[metric.best_policy_name] = values[best_slot]
+    return scores
 
 
 # -- warm-up (Algorithm 1, lines 1-5) ------------------------------------------------------

@@ -109,14 +109,15 @@ def outcome(final: dict[str, Any]) -> str | None:
     """What a run's final archive achieved on a task with a goal behind a wall (the point
     maze, AntWall), in words; None for a task without a goal.
 
-    ``final``: the last metrics row, with ``best_goal_distance`` and where the task has
-    them ``best_reached_goal`` and ``best_past_wall`` (each over the archive).
+    ``final``: the last metrics row, with ``archive_min_goal_distance`` and where the task
+    has them ``archive_any_reached_goal`` and ``archive_any_past_wall`` (each over the whole
+    archive, not only its best policy).
     """
-    distance = final.get("best_goal_distance")
+    distance = final.get("archive_min_goal_distance")
     if distance is None:
         return None
     closest = f"its closest policy ends {float(distance):.2f} from the goal"
-    reached, past = final.get("best_reached_goal"), final.get("best_past_wall")
+    reached, past = final.get("archive_any_reached_goal"), final.get("archive_any_past_wall")
     if reached is not None and float(reached) >= 1:
         return f"reached the goal behind the wall: {closest}"
     if past is not None and float(past) >= 1:

@@ -63,7 +63,7 @@ class AntWall(PipelineEnv):
     descriptor_bounds = ((-10.0, -15.0), (20.0, 15.0))
     eval_metrics = (
         EpisodeMetric("goal_distance", "goal_distance", episode="final", archive="min"),
-        EpisodeMetric("past_wall", "past_wall", episode="final", archive="max"),
+        EpisodeMetric("past_wall", "past_wall", episode="final", archive="any"),
     )
     goal = GOAL
     walls = WALLS

@@ -52,14 +52,56 @@ class EpisodeMetric:
 
     ``episode``: "sum" adds the per-step values over the live steps of the episode
     (a test reward), "final" keeps the value at the last live step (a final distance).
-    ``archive``: how the iteration metric ``best_<name>`` reduces it over the archive
-    ("max" or "min").
+    ``archive``: how the iteration metric :attr:`archive_name` reduces it over the whole
+    archive: "max" or "min", or "any" for a yes/no score (1.0 or 0.0), which is 1 when any
+    archived policy scores 1.
+
+    Every iteration reports two metrics of each score, which answer different questions:
+
+    - ``archive_<archive>_<name>`` (:attr:`archive_name`), the extreme over the whole
+      archive, for example ``archive_min_goal_distance`` (the closest any archived policy
+      gets) or ``archive_any_past_wall``; the best per direction of the paper's Table 2 is
+      of this kind (``archive_max_fwd``);
+    - ``best_policy_<name>`` (:attr:`best_policy_name`), the score of the archive's
+      highest-reward policy, the one the paper's learning curves follow ("the rewards of the
+      best-performing policy in the current archive").
+
+    Checkpoints written before these names held the first kind as ``best_<name>``
+    (:attr:`legacy_name`); they are read under the new names (:mod:`edocs_jax.checkpoint`).
     """
 
     name: str
     key: str
     episode: Literal["sum", "final"] = "sum"
-    archive: Literal["max", "min"] = "max"
+    archive: Literal["max", "min", "any"] = "max"
+
+    def __post_init__(self) -> None:
+        if self.episode not in ("sum", "final"):
+            raise ValueError(f"EpisodeMetric {self.name!r}: episode={self.episode!r} is invalid; use 'sum' or 'final'")
+        if self.archive not in ("max", "min", "any"):
+            raise ValueError(
+                f"EpisodeMetric {self.name!r}: archive={self.archive!r} is invalid; use 'max', 'min' or 'any'"
+            )
+
+    @property
+    def archive_name(self) -> str:
+        """The iteration metric of this score's extreme over the archive."""
+        return f"archive_{self.archive}_{self.name}"
+
+    @property
+    def best_policy_name(self) -> str:
+        """The iteration metric of this score for the archive's highest-reward policy."""
+        return f"best_policy_{self.name}"
+
+    @property
+    def legacy_name(self) -> str:
+        """What checkpoints and results written before the two names called :attr:`archive_name`."""
+        return f"best_{self.name}"
+
+    @property
+    def higher_is_better(self) -> bool:
+        """Whether a larger score is better (for rankings): "max" and "any" scores."""
+        return self.archive != "min"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -145,8 +145,8 @@ class PointMaze(PointMass):
     wall_far_x = 0.4
     eval_metrics = (
         EpisodeMetric("goal_distance", "goal_distance", episode="final", archive="min"),
-        EpisodeMetric("reached_goal", "reached_goal", episode="final", archive="max"),
-        EpisodeMetric("past_wall", "past_wall", episode="final", archive="max"),
+        EpisodeMetric("reached_goal", "reached_goal", episode="final", archive="any"),
+        EpisodeMetric("past_wall", "past_wall", episode="final", archive="any"),
     )
 
     def __init__(self, **options: Any):

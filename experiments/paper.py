@@ -202,8 +202,9 @@ def status(root: Path = ROOT, only: tuple[str, ...] = (), plan: tuple[Entry, ...
 
 def so_far(entry: Entry, root: Path = ROOT) -> str:
     """Where a partial run stands at its last checkpoint: the archive's best reward (mean ±
-    std over seeds) and how many seeds' best policy passes each of the task's yes/no tests
-    (past the wall, at the goal). Progress, not a result: the run has not spent its budget."""
+    std over seeds) and, for each of the task's yes/no tests (past the wall, at the goal), how
+    many seeds' best-reward policy passes it and how many seeds' archives hold any policy that
+    does. Progress, not a result: the run has not spent its budget."""
     from edocs_jax.checkpoint import Checkpointer
 
     try:
@@ -212,10 +213,14 @@ def so_far(entry: Entry, root: Path = ROOT) -> str:
         return f"unreadable: {str(error).splitlines()[0][:80]}"
     best = history["best_reward"][-1]  # (seeds,)
     parts = [f"best reward {np.mean(best):.4g} ± {np.std(best):.2g}"]
-    for name in ("best_past_wall", "best_reached_goal"):
-        if name in history:
-            passed = int(np.sum(history[name][-1] > 0))
-            parts.append(f"{name.removeprefix('best_').replace('_', ' ')} {passed}/{best.size}")
+    for score in ("past_wall", "reached_goal"):
+        words = score.replace("_", " ")
+        for name, whose in ((f"best_policy_{score}", "best policy"), (f"archive_any_{score}", "any policy")):
+            if name in history:
+                rows = history[name][-1]
+                # NaN: a checkpoint older than the best-policy metrics, not yet resumed
+                told = "?" if np.isnan(rows).any() else str(int(np.sum(rows > 0)))
+                parts.append(f"{whose} {words} {told}/{best.size}")
     return "; ".join(parts)
 
 

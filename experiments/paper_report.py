@@ -2,9 +2,11 @@
 
     python experiments/paper_report.py [--root results/paper]
 
-Writes ``summary.md`` (the plan's status; Figure 2's AntWall table: best reward, the share
-of seeds with a policy past the wall, the best final distance to the goal; Table 5; Table 2;
-Figure 3) and ``figures/`` (AntWall learning curves, mean ± std over seeds against env steps;
+Writes ``summary.md`` (the plan's status; Figure 2's AntWall table: the best reward, the
+share of seeds whose best-reward policy ends past the wall, the share whose archive holds any
+policy past the wall, and the best policy's final distance to the goal; Table 5; Table 2;
+Figure 3) and ``figures/`` (AntWall learning curves of the best policy's reward, mean ± std
+over seeds against env steps and against the paper's x-axis units of five ES generations;
 Figure 4: the EDO-CS archive's behaviours at four points of the run, coloured by K-means
 cluster) under the results folder. A run not finished yet shows as "owed".
 """
@@ -43,34 +45,43 @@ def budget_cell(record: dict[str, Any]) -> str:
     return f"{b['total_generations']} gen. ({b['fraction']:.0%}), {steps:.0f}M steps/seed"
 
 
+def seeds_passing(record: dict[str, Any], metric: str) -> str:
+    """How many seeds end with a yes/no score (such as ``best_policy_past_wall``) at yes."""
+    passed = final(record, metric) > 0.5
+    return f"{int(passed.sum())} / {passed.size}"
+
+
+def wall_cells(record: dict[str, Any]) -> str:
+    """The AntWall verdict's cells of a run: the best-reward policy's reward and scores, and
+    apart from them whether any archived policy got past the wall (often not the best one)."""
+    return (
+        f"{cell(final(record, 'best_reward'))} | {seeds_passing(record, 'best_policy_past_wall')} | "
+        f"{seeds_passing(record, 'archive_any_past_wall')} | {cell(final(record, 'best_policy_goal_distance'))}"
+    )
+
+
+WALL_COLUMNS = "best reward | best policy past the wall | any policy past the wall | best policy's distance to goal"
+
+
 def antwall_table(records: dict[str, dict[str, Any]]) -> str:
-    lines = [
-        "| algorithm | best reward | seeds past the wall | best final distance to goal | budget | GPU min |",
-        "|---|---|---|---|---|---|",
-    ]
+    lines = [f"| algorithm | {WALL_COLUMNS} | budget | GPU min |", "|---|---|---|---|---|---|---|"]
     for algo in FIGURE_2:
         r = records.get(f"antwall/{algo}")
         if r is None:
-            lines.append(f"| {algo} | owed | | | | |")
+            lines.append(f"| {algo} | owed | | | | | |")
             continue
-        past = final(r, "best_past_wall") > 0.5
-        lines.append(
-            f"| {algo} | {cell(final(r, 'best_reward'))} | {int(past.sum())} / {past.size} | "
-            f"{cell(final(r, 'best_goal_distance'))} | {budget_cell(r)} | {r['gpu_s'] / 60:.1f} |"
-        )
+        lines.append(f"| {algo} | {wall_cells(r)} | {budget_cell(r)} | {r['gpu_s'] / 60:.1f} |")
     return "\n".join(lines)
 
 
 def table5(records: dict[str, dict[str, Any]]) -> str:
-    lines = ["| λ | best reward | seeds past the wall | budget |", "|---|---|---|---|"]
+    lines = [f"| λ | {WALL_COLUMNS} | budget |", "|---|---|---|---|---|---|"]
     for label, name in (("edocs_fixed_lambda0.0", "0"), ("edocs_fixed_lambda0.5", "0.5"), ("edocs", "bandit {0, 0.5}")):
         r = records.get(f"antwall/{label}")
         if r is None:
-            lines.append(f"| {name} | owed | | |")
+            lines.append(f"| {name} | owed | | | | |")
             continue
-        past = final(r, "best_past_wall") > 0.5
-        best = cell(final(r, "best_reward"))
-        lines.append(f"| {name} | {best} | {int(past.sum())} / {past.size} | {budget_cell(r)} |")
+        lines.append(f"| {name} | {wall_cells(r)} | {budget_cell(r)} |")
     return "\n".join(lines)
 
 
@@ -85,7 +96,22 @@ def per_task_table(records: dict[str, dict[str, Any]], envs_metrics: list[tuple[
     return "\n".join(lines)
 
 
+# §4: "each of the 600 iterations in the x-axis of all figures corresponds to five generations"
+GENERATIONS_PER_PAPER_UNIT = 5
+
+
+def paper_units(record: dict[str, Any]) -> np.ndarray:
+    """The x-axis of the paper's figures for each iteration of a run: ES generations so far
+    (every reproduced policy's, as §4 counts them) over five."""
+    budget = record["budget"]
+    per_iteration = budget["total_generations"] / budget["iterations"]
+    iterations = np.arange(1, budget["iterations"] + 1)
+    return iterations * per_iteration / GENERATIONS_PER_PAPER_UNIT
+
+
 def learning_curves(records: dict[str, dict[str, Any]], env: str, metric: str, path: Path) -> bool:
+    """Mean ± std over seeds of ``metric`` per run of ``env``, against env steps per seed (left)
+    and against the paper's x-axis units (right); False when no finished run has it."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -94,18 +120,23 @@ def learning_curves(records: dict[str, dict[str, Any]], env: str, metric: str, p
     runs = [r for key, r in records.items() if key.startswith(f"{env}/") and metric in r["metrics"]]
     if not runs:
         return False
-    fig, ax = plt.subplots(figsize=(6.4, 4.2))
+    fig, (by_steps, by_units) = plt.subplots(1, 2, figsize=(12, 4.2), sharey=True)
     for r in runs:
         steps = [np.asarray(s) for s in r["metrics"]["env_steps"]]
-        values = [np.asarray(v) for v in r["metrics"][metric]]
+        values = np.asarray(r["metrics"][metric], np.float64)  # (seeds, iterations)
         grid = np.linspace(max(s[0] for s in steps), min(s[-1] for s in steps), 200)
         ys = np.stack([np.interp(grid, s, v) for s, v in zip(steps, values)])
-        (line,) = ax.plot(grid, ys.mean(0), label=r["label"])
-        ax.fill_between(grid, ys.mean(0) - ys.std(0), ys.mean(0) + ys.std(0), color=line.get_color(), alpha=0.2)
-    ax.set_xlabel("env steps per seed")
-    ax.set_ylabel(metric)
-    ax.set_title(f"{env}: {metric}, mean ± std over {len(runs[0]['seeds'])} seeds")
-    ax.legend(fontsize="small")
+        (line,) = by_steps.plot(grid, ys.mean(0), label=r["label"])
+        by_steps.fill_between(grid, ys.mean(0) - ys.std(0), ys.mean(0) + ys.std(0), color=line.get_color(), alpha=0.2)
+        units = paper_units(r)
+        by_units.plot(units, values.mean(0), label=r["label"], color=line.get_color())
+        by_units.fill_between(units, values.mean(0) - values.std(0), values.mean(0) + values.std(0),
+                              color=line.get_color(), alpha=0.2)
+    by_steps.set_xlabel("env steps per seed")
+    by_units.set_xlabel(f"iterations of the paper's figures ({GENERATIONS_PER_PAPER_UNIT} ES generations each)")
+    by_steps.set_ylabel(metric)
+    fig.suptitle(f"{env}: {metric}, mean ± std over {len(runs[0]['seeds'])} seeds")
+    by_units.legend(fontsize="small", loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
@@ -160,7 +191,8 @@ def report(root: Path = ROOT) -> str:
         parts += ["## Figure 4", "", "![Figure 4](figures/antwall_figure4.png)", ""]
     parts += ["## Table 5 (AntWall)", "", table5(records), ""]
     parts += ["## Table 2", "", per_task_table(
-        records, [(e, m) for e in ("halfcheetah_fwdbwd", "ant_fwdbwd") for m in ("best_fwd", "best_bwd")], FIGURE_2
+        records, [(e, m) for e in ("halfcheetah_fwdbwd", "ant_fwdbwd") for m in ("archive_max_fwd", "archive_max_bwd")],
+        FIGURE_2,
     ), ""]
     parts += ["## Figure 3 (final best reward)", "", per_task_table(
         records, [(e, "best_reward") for e in ("hopper", "walker2d", "ant", "humanoid")],

@@ -69,6 +69,7 @@ GRID_FIELDS = {
 # The quick sweep: a small budget on the deceptive point maze.
 QUICK = dict(num_generations=300, num_pairs=20)  # with point_maze's own settings otherwise
 QUICK_ALGOS = ("edocs", "qd_rl", "nsr_es", "vanilla_es")
+TASK_SCORE_PREFIXES = ("archive_max_", "archive_min_", "archive_any_", "best_policy_")  # envs.base.EpisodeMetric
 SCALARS = ("iteration", "best_reward", "mean_reward", "archive_size", "env_steps", "nonfinite_episodes")
 
 
@@ -206,7 +207,7 @@ def comparable(config: Config) -> dict[str, Any]:
 def scalar_metrics(metrics: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     """Per-iteration scalars of one seed (plus the mean λ of the iteration)."""
     out = {k: np.asarray(metrics[k], np.float64) for k in SCALARS if k in metrics}
-    out.update({k: np.asarray(v, np.float64) for k, v in metrics.items() if k.startswith("best_")})
+    out.update({k: np.asarray(v, np.float64) for k, v in metrics.items() if k.startswith(TASK_SCORE_PREFIXES)})
     out["mean_lambda"] = np.asarray(metrics["lambdas"], np.float64).mean(axis=-1)
     return out
 
@@ -293,9 +294,14 @@ def run_one(sweep: Sweep, run: Run) -> dict[str, Any]:
 
 
 def metric_directions(env_name: str) -> dict[str, str]:
-    """"max" or "min" per reported metric: best_reward, then the task's best_<metric>."""
+    """"max" or "min" per reported metric: best_reward, then each task score's
+    ``archive_<r>_<score>`` and ``best_policy_<score>`` (envs.base.EpisodeMetric)."""
     spec = envs.task_spec(envs.make(env_name))
-    return {"best_reward": "max", **{f"best_{m.name}": m.archive for m in spec.eval_metrics}}
+    directions = {"best_reward": "max"}
+    for m in spec.eval_metrics:
+        direction = "max" if m.higher_is_better else "min"
+        directions.update({m.archive_name: direction, m.best_policy_name: direction})
+    return directions
 
 
 def final_values(record: dict[str, Any], metric: str) -> np.ndarray | None:

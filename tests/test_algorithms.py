@@ -77,7 +77,7 @@ def test_runs_with_finite_metrics_of_the_right_shape(case):
     slots = config.total_generations // config.generations_per_iteration  # policies reproduced
     per_slot = config.generations_per_iteration * 2 * config.num_pairs * episode + episode
     assert m["env_steps"][-1] == config.archive_size * episode + slots * per_slot
-    assert np.isfinite(m["best_goal_distance"]).all()
+    assert np.isfinite(m["archive_min_goal_distance"]).all()
     if "fixed_lambda" in options:
         assert np.all(m["lambdas"] == options["fixed_lambda"])
     valid = result.archive.valid

@@ -105,7 +105,7 @@ def test_the_main_job_says_what_each_algorithm_reached_and_never_overwrites(tmp_
     for name in ("metrics.jsonl", "metrics.json", "metrics.csv", "archive.json", "archive.png", "curve.png"):
         assert (out / name).is_file() and f"  {name} " in text
     final = json.loads((out / "metrics.json").read_text())
-    assert final["best_past_wall"][-1] in (0.0, 1.0)
+    assert final["archive_any_past_wall"][-1] in (0.0, 1.0)
     baseline = next(tmp_path.glob("point_maze_vanilla_es_seed0-*"))
     assert (baseline / "metrics.json").is_file()
     # Finished results are not overwritten without being asked; the comparison's are reused.

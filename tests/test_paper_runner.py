@@ -84,19 +84,26 @@ def test_a_record_holds_the_budget_archive_and_best_policies(tmp_path):
 
 
 def test_the_antwall_table_counts_seeds_past_the_wall_and_names_what_is_owed():
-    def run(best, past, distance):
+    def run(best, best_past, any_past, distance):
         return {
-            "metrics": {"best_reward": [[0.0, b] for b in best], "best_past_wall": [[0.0, p] for p in past],
-                        "best_goal_distance": [[20.0, d] for d in distance]},
+            "metrics": {"best_reward": [[0.0, b] for b in best],
+                        "best_policy_past_wall": [[0.0, p] for p in best_past],
+                        "archive_any_past_wall": [[0.0, p] for p in any_past],
+                        "best_policy_goal_distance": [[20.0, d] for d in distance],
+                        "archive_min_goal_distance": [[20.0, 1.0] for _ in distance]},
             "budget": {"total_generations": 3000, "fraction": 1.0, "env_steps_per_seed": [2.4e8, 2.4e8]},
             "gpu_s": 600.0,
         }
 
-    records = {"antwall/edocs": run([-1000.0, -3000.0], [1.0, 0.0], [2.0, 10.0])}
+    # Seed 2's archive holds a policy past the wall, but not its best one; the distance is
+    # the best policy's (the archive's closest, 1.0, is another column's business).
+    records = {"antwall/edocs": run([-1000.0, -3000.0], [1.0, 0.0], [1.0, 1.0], [2.0, 10.0])}
     table = paper_report.antwall_table(records)
+    assert "| best policy past the wall | any policy past the wall | best policy's distance to goal |" in table
     row = next(line for line in table.splitlines() if line.startswith("| edocs |"))
-    assert row == "| edocs | -2000 ± 1e+03 | 1 / 2 | 6 ± 4 | 3000 gen. (100%), 240M steps/seed | 10.0 |"
+    assert row == "| edocs | -2000 ± 1e+03 | 1 / 2 | 2 / 2 | 6 ± 4 | 3000 gen. (100%), 240M steps/seed | 10.0 |"
     assert "| vanilla_es | owed |" in table
+    assert "| 0.5 | owed |" in paper_report.table5(records)
 
 
 def test_runs_made_at_once_equal_runs_made_one_after_the_other(tmp_path):

@@ -576,3 +576,38 @@ def test_train_seeds_refuses_other_seeds_a_full_folder_and_a_single_run_checkpoi
     run(single)
     with pytest.raises(CheckpointError, match="seeds"):
         train_seeds(single, SEEDS, env=ENV, resume=True)
+
+
+# -- checkpoints of older versions ------------------------------------------------------------
+
+
+def test_a_checkpoint_of_the_older_metric_names_resumes_under_the_new_ones(reference, tmp_path, monkeypatch):
+    """Before the task scores were reported two ways, a checkpoint held the archive's extreme
+    of a score x as ``best_x``: it resumes with those rows as ``archive_<r>_x``, and
+    ``best_policy_x`` NaN up to its iteration (never recorded), the run's own from there."""
+    from edocs_jax import loop
+
+    scores_now = loop.task_scores
+
+    def older_scores(archive, eval_metrics):  # what iteration_metrics reported before
+        scores = scores_now(archive, eval_metrics)
+        return {metric.legacy_name: scores[metric.archive_name] for metric in eval_metrics}
+
+    config = Config(**TINY, checkpoint_dir=str(tmp_path / "ck"), checkpoint_every=4)
+    with monkeypatch.context() as patch:
+        patch.setattr(loop, "task_scores", older_scores)
+        with pytest.raises(Interrupted):
+            run(config, progress=stop_at(6))
+    assert checkpoint.steps(config.checkpoint_dir) == [4]
+    history = checkpoint.Checkpointer(config.checkpoint_dir).read_history()
+    assert "archive_any_past_wall" in history and "best_policy_past_wall" not in history
+    resumed = run(config, resume=True)
+    for x, y in zip(leaves(reference.archive), leaves(resumed.archive), strict=True):
+        np.testing.assert_array_equal(x, y)
+    assert resumed.metrics.keys() == reference.metrics.keys()
+    for name, rows in reference.metrics.items():
+        if name.startswith("best_policy_"):
+            assert np.isnan(resumed.metrics[name][:4]).all(), name
+            np.testing.assert_array_equal(resumed.metrics[name][4:], rows[4:], err_msg=name)
+        else:
+            np.testing.assert_array_equal(resumed.metrics[name], rows, err_msg=name)

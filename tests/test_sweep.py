@@ -40,7 +40,7 @@ def test_the_k_grid_compares_at_equal_env_steps_or_at_equal_iterations():
     iters = [sweep.config_of(alike, run) for run in sweep.runs_of(alike)]
     assert [num_iterations(ALGORITHMS["edocs"], c) for c in iters] == [30, 30]
     assert [c.total_generations for c in iters] == [600, 1500]
-    one_seed = [{"env_steps": [1.0], "best_reward": [0.0], "best_goal_distance": [1.0]}]
+    one_seed = [{"env_steps": [1.0], "best_reward": [0.0], "archive_min_goal_distance": [1.0]}]
     records = [
         {"run": run, "config": sweep.comparable(c), "seeds": [0], "metrics": one_seed}
         for run, c in zip(sweep.runs_of(alike), iters)
@@ -52,7 +52,9 @@ def test_the_k_grid_compares_at_equal_env_steps_or_at_equal_iterations():
 
 def record(env, algo, finals):
     metrics = [
-        {"env_steps": [1.0, 2.0], "best_reward": [0.0, f], "best_goal_distance": [1.0, 1 - f]} for f in finals
+        {"env_steps": [1.0, 2.0], "best_reward": [0.0, f], "archive_min_goal_distance": [1.0, 1 - f],
+         "best_policy_goal_distance": [1.0, 2 - f]}
+        for f in finals
     ]
     return {"run": sweep.Run(env, algo, ()), "seeds": list(range(len(finals))), "metrics": metrics}
 
@@ -66,7 +68,8 @@ def test_table_reports_mean_and_std_bold_best_and_ranks():
     text = sweep.table(records)
     rows = {line.split("|")[2].strip(): line for line in text.splitlines() if line.startswith("|")}
     assert "**0.7 ± 0.1**" in rows["best_reward"] and "0.2 ± 0" in rows["best_reward"]
-    assert "**0.3 ± 0.1**" in rows["best_goal_distance"]  # lower is better for a distance
+    assert "**0.3 ± 0.1**" in rows["archive_min_goal_distance"]  # lower is better for a distance
+    assert "**1.3 ± 0.1**" in rows["best_policy_goal_distance"]  # so it is for the best policy's
     assert "n/a" in rows["best_reward"]
     assert rows["average rank"].split("|")[3:5] == [" 1.00 ", " 2.00 "]
     assert "me_es: skipped: no grid" in text

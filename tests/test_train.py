@@ -34,7 +34,17 @@ def test_train_returns_the_documented_result():
     assert m["best_reward"][-1] == pytest.approx(archive.rewards[archive.valid].max())
     assert m["archive_size"][-1] == archive.valid.sum()
     assert int(result.state.iteration) == iterations
-    assert "best_goal_distance" in m and "best_reached_goal" in m and "best_past_wall" in m
+    # The task's scores, over the whole archive and of its best-reward policy, from the final
+    # archive by NumPy (extras' columns follow the env's eval_metrics).
+    names = [metric.name for metric in envs.task_spec(envs.make("point_maze")).eval_metrics]
+    assert names == ["goal_distance", "reached_goal", "past_wall"]
+    extras = np.asarray(archive.extras)[archive.valid]
+    best = np.argmax(np.asarray(archive.rewards)[archive.valid])
+    assert m["archive_min_goal_distance"][-1] == pytest.approx(extras[:, 0].min())
+    assert m["archive_any_reached_goal"][-1] == extras[:, 1].max()
+    assert m["archive_any_past_wall"][-1] == extras[:, 2].max()
+    for i, name in enumerate(names):
+        assert m[f"best_policy_{name}"][-1] == pytest.approx(extras[best, i]), name
     # Episodes and nominal steps are fixed by the config; live steps are at most the nominal.
     per_iteration = config.num_selected * (config.generations_per_iteration * 2 * config.num_pairs + 1)
     np.testing.assert_array_equal(m["episodes"], config.archive_size + per_iteration * np.arange(1, iterations + 1))
@@ -182,8 +192,8 @@ MAZE_BUDGET = dict(num_generations=1500, num_pairs=50, log_every=10, quiet=True)
 MAZE_SEEDS = list(range(8))
 
 
-def best_goal_distances(algo: str) -> np.ndarray:
-    """Per seed, how far from the goal the best policy ends; checks the run's budget."""
+def closest_goal_distances(algo: str) -> np.ndarray:
+    """Per seed, how far from the goal the archive's closest policy ends; checks the run's budget."""
     from edocs_jax.multi import train_seeds
 
     runs = train_seeds(Config(algo=algo, **MAZE_BUDGET), MAZE_SEEDS)
@@ -192,16 +202,16 @@ def best_goal_distances(algo: str) -> np.ndarray:
     perturbation_episodes = MAZE_BUDGET["num_generations"] * 2 * MAZE_BUDGET["num_pairs"]
     episodes = runs.metrics["episodes"][:, -1]
     assert np.all((episodes >= perturbation_episodes) & (episodes < 1.05 * perturbation_episodes)), episodes
-    return runs.metrics["best_goal_distance"][:, -1]
+    return runs.metrics["archive_min_goal_distance"][:, -1]
 
 
 def test_edocs_escapes_the_deceptive_maze_in_most_seeds():
-    distance = best_goal_distances("edocs")
+    distance = closest_goal_distances("edocs")
     assert np.sum(distance < envs.make("point_maze").goal_radius) >= 6, distance
 
 
 def test_vanilla_es_stays_trapped_in_the_deceptive_maze_in_most_seeds():
-    distance = best_goal_distances("vanilla_es")
+    distance = closest_goal_distances("vanilla_es")
     assert np.sum(distance < envs.make("point_maze").goal_radius) <= 2, distance
 
 
