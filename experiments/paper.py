@@ -328,6 +328,9 @@ def run_entry(
         iterations=num_iterations(ALGORITHMS[entry.algo], config),
         device=device_name(),
     )
+    known.setdefault("call_log", []).append(call_summary(result, spent))
+    share = known['call_log'][-1]['chunk_share']
+    print(f"  {entry.key}: {share:.0%} of the call's {spent:.0f} s in chunks", flush=True)
     if not result.finished:
         write_json(progress_path(entry, root), known)
         print(f"  {entry.key}: stopped at {known['iterations_done']} iterations, checkpoint kept", flush=True)
@@ -336,6 +339,22 @@ def run_entry(
     shutil.rmtree(ckpt, ignore_errors=True)
     print(f"  {entry.key}: finished in {known['gpu_s'] / 60:.1f} GPU min over {known['calls']} call(s)", flush=True)
     return True
+
+
+def call_summary(result: Any, spent_s: float) -> dict[str, Any]:
+    """What one call of a run spent its time on: its wall seconds, the share of them in the
+    compiled chunks (the loop; the rest is building, restoring, compiling, the warm-up and
+    the final save), the iterations it ran, its card and its timings (``train_seeds``')."""
+    timings = result.timings
+    first = result.resumed_from or 0
+    return {
+        "device": device_name(),
+        "date": time.strftime("%Y-%m-%d %H:%M"),
+        "wall_s": round(spent_s, 2),
+        "chunk_share": round(timings.get("loop_s", 0.0) / max(spent_s, 1e-9), 4),
+        "iterations": [first, int(result.state.iteration[0])],
+        "timings": {k: round(v, 2) for k, v in sorted(timings.items())},
+    }
 
 
 def format_timings(timings: dict[str, float]) -> str:
@@ -420,6 +439,7 @@ def record(entry: Entry, config: Config, result: Any, known: dict[str, Any], sna
         "versions": versions(),
         "gpu_s": known["gpu_s"],
         "calls": known["calls"],
+        "call_log": known.get("call_log", []),  # per call: wall time, share in chunks, timings
         "date": time.strftime("%Y-%m-%d"),
         "metrics": {k: [rounded(m[k]) for m in per_seed] for k in per_seed[0]},
         "archive": {

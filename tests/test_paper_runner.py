@@ -39,12 +39,22 @@ def test_a_stopped_run_resumes_to_the_uninterrupted_result(tmp_path):
     # The partial row says where the run stands: the uninterrupted run's best reward at that iteration.
     uninterrupted = json.loads(paper.result_path(entry, whole).read_text())["metrics"]
     best = [seed[known["iterations_done"] - 1] for seed in uninterrupted["best_reward"]]
-    assert f"best reward {np.mean(best):.4g} ± {np.std(best):.2g}" in table.splitlines()[2]
+    row = table.splitlines()[2]
+    assert f"best reward {np.mean(best):.4g} ± {np.std(best):.2g}" in row
+    for score in ("past_wall", "reached_goal"):  # the best policy's and any archived policy's
+        for name, whose in ((f"best_policy_{score}", "best policy"), (f"archive_any_{score}", "any policy")):
+            passed = sum(seed[known["iterations_done"] - 1] > 0 for seed in uninterrupted[name])
+            assert f"{whose} {score.replace('_', ' ')} {passed}/{len(SEEDS)}" in row, name
     assert paper.run_entry(entry, time.monotonic() + 3600, SEEDS, pieces, TINY)
     a, b = (json.loads(paper.result_path(entry, root).read_text()) for root in (whole, pieces))
     assert a["metrics"] == b["metrics"] and a["archive"] == b["archive"]
     assert [s["iteration"] for s in b["snapshots"]] == [s["iteration"] for s in a["snapshots"]]
     assert b["calls"] == 2 and a["calls"] == 1 and not paper.checkpoint_dir(entry, pieces).exists()
+    # Each call's wall time, its share in the compiled chunks and the iterations it ran.
+    done = known["iterations_done"]
+    assert [call["iterations"] for call in b["call_log"]] == [[0, done], [done, 6]]
+    assert all(0 < call["chunk_share"] < 1 and call["wall_s"] > 0 for call in b["call_log"])
+    assert sum(call["wall_s"] for call in b["call_log"]) == pytest.approx(b["gpu_s"], abs=0.05)
     assert paper.state_of(entry, pieces)[0] == "done"
 
 
