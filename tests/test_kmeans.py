@@ -67,8 +67,12 @@ def test_single_valid_point():
     points = jnp.asarray([[0.3, 0.4], [9.0, 9.0], [7.0, 7.0]])
     mask = jnp.asarray([True, False, False])
     centroids, labels = kmeans(jax.random.key(1), points, 2, mask)
-    assert np.asarray(labels).tolist() == [np.asarray(labels)[0], -1, -1]
-    np.testing.assert_allclose(np.asarray(centroids)[np.asarray(labels)[0]], [0.3, 0.4], atol=1e-6)
+    labels = np.asarray(labels)
+    # The one valid point belongs to a real cluster (0 or 1) and the masked ones to none.
+    assert labels[0] in (0, 1)
+    assert labels[1:].tolist() == [-1, -1]
+    np.testing.assert_allclose(np.asarray(centroids)[labels[0]], [0.3, 0.4], atol=1e-6)
+    assert np.all(np.isfinite(np.asarray(centroids)))  # the empty cluster's centroid too
 
 
 def test_jit_compatible_and_deterministic():

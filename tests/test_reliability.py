@@ -361,6 +361,9 @@ def test_auto_resume_starts_afresh_without_a_checkpoint(interrupted, tmp_path):
     with pytest.raises(Interrupted):
         run(config, resume="auto", progress=stop_at(2))
     assert checkpoint.steps(tmp_path / "new") == []  # stopped before its first checkpoint
+    # Afresh: the metrics stream starts at iteration 1 (the stop came after the chunk of 1-2).
+    lines = [json.loads(line) for line in (tmp_path / "m.jsonl").read_text().splitlines()]
+    assert [line["iteration"] for line in lines] == [1, 2]
 
 
 def test_shaping_ranks_every_non_finite_score_lowest_and_the_step_stays_finite():
@@ -471,8 +474,23 @@ def test_an_env_breaking_the_contract_is_refused_before_anything_runs(env, match
 
 
 def test_every_tiny_env_keeps_the_contract():
+    # (observation, action, descriptor) sizes: both tiny tasks are a point on a plane.
     for name in ("point_maze", "four_peaks"):
-        envs.check_contract(envs.make(name))
+        assert envs.check_contract(envs.make(name)) == (2, 2, 2), name
+    # The check reads the wrapped env's shapes, not a fixed answer.
+    assert envs.check_contract(WideObservation()) == (5, 2, 2)
+
+
+class WideObservation(Wrapper):
+    """point_maze with three zeros appended to the observation."""
+
+    def reset(self, key):
+        state = self.inner.reset(key)
+        return state.replace(obs=jnp.concatenate([state.obs, jnp.zeros(3)]))
+
+    def step(self, state, action):
+        nxt = self.inner.step(state.replace(obs=state.obs[:2]), action)
+        return nxt.replace(obs=jnp.concatenate([nxt.obs, jnp.zeros(3)]))
 
 
 # -- progress and streams -------------------------------------------------------------------
