@@ -52,6 +52,43 @@ def test_train_returns_the_documented_result():
     assert np.all(m["env_steps"] <= m["nominal_env_steps"])
 
 
+class EndsAtStep:
+    """four_peaks whose every episode ends at step ``stop`` (``done`` set on that step),
+    so each episode runs exactly ``stop`` live steps, whatever the policy."""
+
+    def __init__(self, stop):
+        self.inner, self.stop = envs.make("four_peaks"), stop
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def reset(self, key):
+        state = self.inner.reset(key)
+        return state.replace(info={**state.info, "t": jnp.zeros((), jnp.int32)})
+
+    def step(self, state, action):
+        nxt = self.inner.step(state, action)
+        t = state.info["t"] + 1
+        return nxt.replace(done=(t >= self.stop).astype(nxt.done.dtype), info={**nxt.info, "t": t})
+
+
+def test_env_steps_are_the_live_steps_actually_run():
+    """T' = 2, K = 2, 3 iterations, episodes of 7 live steps out of 10: the warm-up's l·e
+    evaluation episodes, then per iteration K·T'·2n perturbation and K·e evaluation episodes,
+    each of 7 steps, counted by hand."""
+    stop, length = 7, 10
+    config = Config(algo="edocs", env="four_peaks", num_selected=2, generations_per_iteration=2,
+                    num_generations=12, num_pairs=3, eval_episodes=2, archive_size=4, novelty_k=2,
+                    episode_length=length, hidden_sizes=(4,), log_every=3, quiet=True)
+    result = edocs_jax.train(config, env=EndsAtStep(stop))
+    warm_up = 4 * 2  # l policies × e episodes
+    per_iteration = 2 * 2 * (2 * 3) + 2 * 2  # K·T'·2n perturbations + K·e evaluations
+    episodes = warm_up + per_iteration * np.arange(1, 4)  # after iterations 1, 2, 3
+    np.testing.assert_array_equal(result.metrics["env_steps"], episodes * stop)
+    np.testing.assert_array_equal(result.metrics["episodes"], episodes)
+    np.testing.assert_array_equal(result.metrics["nominal_env_steps"], episodes * length)
+
+
 def test_iterations_not_a_multiple_of_the_chunk_are_run_exactly():
     config = Config(**{**TINY, "num_generations": 105, "log_every": 3})  # 7 iterations, chunks of 3
     result = edocs_jax.train(config)
