@@ -68,7 +68,7 @@ def test_defaults_are_valid_and_resolved_by_the_env():
 def test_the_paper_budget_is_3000_generations_in_all_for_every_algorithm(algo):
     """§4: 3000 ES generations per run, whatever the algorithm reproduces an iteration:
     60 EDO-CS iterations of K = 5 policies at T' = 10 on AntWall, 300 of Vanilla ES: with
-    2n = 80 perturbations of 1000 steps, 240M perturbation-rollout env steps per seed for
+    2n = 200 perturbations of 400 steps, 240M perturbation-rollout env steps per seed for
     every one of them."""
     config = Config.paper("antwall", algo=algo)
     algorithm = ALGORITHMS[algo]
@@ -78,7 +78,7 @@ def test_the_paper_budget_is_3000_generations_in_all_for_every_algorithm(algo):
     assert iterations * parents * config.generations_per_iteration == config.total_generations == 3000
     # The paper run's rollout settings (the env steps a run takes are counted, not derived, in
     # test_train.py's test_env_steps_are_the_live_steps_actually_run).
-    assert (config.num_pairs, config.episode_length) == (40, 1000)
+    assert (config.num_pairs, config.episode_length) == (100, 400)
     # Algorithm 1's counter read per policy slot: K times the generations, the same iterations for every K.
     per_slot = config.replace(budget_per="slot")
     assert per_slot.total_generations == 15_000
