@@ -201,8 +201,8 @@ def test_edocs_select_takes_archive_policies_with_fresh_adam_states_and_the_band
     rewards = np.array([1.0, 2.0, 3.0, 0.5, -1.0, 0.0, 7.0, 6.0, 50.0, 50.0])
     valid = np.arange(10) < 8
     archive = make_archive(rewards, descriptors, valid)
-    bandit = bandit_lib.Bandit(arms=jnp.asarray([0.0, 0.5]), counts=jnp.asarray([3.0, 1.0]),
-                               totals=jnp.asarray([0.3, 0.9]))
+    bandit = bandit_lib.Bandit(arms=jnp.asarray([0.0, 0.5]), counts=jnp.asarray([4.0, 1.0]),
+                               totals=jnp.asarray([1.2, 0.2]))
     ctx = make_ctx(num_selected=4, archive_size=10)
     state = make_state(archive, bandit=bandit)
     selection = jax.jit(lambda key: edocs.select(ctx, state, key))(jax.random.key(0))
@@ -213,12 +213,13 @@ def test_edocs_select_takes_archive_policies_with_fresh_adam_states_and_the_band
     np.testing.assert_array_equal(selection.parent_rewards, rewards[indices].astype(np.float32))
     assert np.all(adam_counts(selection.opt_state) == 0)
     np.testing.assert_array_equal(np.asarray(selection.opt_state[1][0].mu), 0.0)
-    # Eq. (7) with pending counts, by hand (c = ucb_c): means 0.1 and 0.9.
+    # Eq. (7) with pending counts, by hand (c = ucb_c): means 0.3 and 0.2 (arms 1, 1, 1, 0
+    # for the default c = 2.83).
     c = ctx.config.ucb_c
-    counts, arms = np.array([3.0, 1.0]), []
+    counts, arms = np.array([4.0, 1.0]), []
     for _ in range(4):
         t = counts.sum() + 1
-        arm = int(np.argmax(np.array([0.1, 0.9]) + c * np.sqrt(np.log(t) / counts)))
+        arm = int(np.argmax(np.array([0.3, 0.2]) + c * np.sqrt(np.log(t) / counts)))
         arms.append(arm)
         counts[arm] += 1
     np.testing.assert_array_equal(selection.arms, arms)
@@ -229,25 +230,39 @@ def test_edocs_select_takes_archive_policies_with_fresh_adam_states_and_the_band
 # -- EDO-DOS: the GA's subset on an archive with empty slots ------------------------------
 
 
-def brute_force_pair(rewards, descriptors, valid, k):
+def brute_force(kind, rewards, descriptors, valid, k):
+    """The best K-subset of the valid slots under Eq. (8) or (9), normalised as in dos.py."""
     q = (rewards - rewards[valid].min()) / (rewards[valid].max() - rewards[valid].min())
     distances = np.linalg.norm(descriptors[:, None] - descriptors[None], axis=-1)
     d_max = distances[np.ix_(valid, valid)].max()
-    best = max(itertools.combinations(np.flatnonzero(valid), k),
-               key=lambda s: 0.5 * q[list(s)].sum() / k + 0.5 * distances[np.ix_(s, s)].sum() / (k * (k - 1) * d_max))
-    return sorted(best)
+    b = descriptors[valid]
+    z = (descriptors - b.mean(0)) / (b.std(0) + 1e-8)
+    similarity = np.exp(-np.sum((z[:, None] - z[None]) ** 2, -1) / descriptors.shape[1])
+
+    def value(s):
+        s = list(s)
+        if kind == "pair":
+            diversity = distances[np.ix_(s, s)].sum() / (k * (k - 1) * d_max)
+        else:
+            diversity = np.linalg.det(similarity[np.ix_(s, s)])
+        return 0.5 * q[s].sum() / k + 0.5 * diversity
+
+    return sorted(max(itertools.combinations(np.flatnonzero(valid), k), key=value))
 
 
 def test_dos_select_takes_the_best_subset_of_valid_slots_or_the_best_policies_when_too_few():
-    rng = np.random.default_rng(2)
-    rewards = rng.normal(size=8)
-    descriptors = rng.uniform(-1, 1, size=(8, 2)).astype(np.float32)
-    descriptors[6:] = 9.0  # empty slots far away: including them would look diverse
+    # The three best policies sit together, so the best subset (0, 4, 5 by brute force) is
+    # not the three best rewards. Slots 6 and 7 are empty.
+    rewards = np.array([3.0, 2.9, 2.8, 0.0, 0.5, 1.0, 0.0, 0.0])
+    descriptors = np.array([[0, 0], [0.05, 0], [0, 0.05], [1, 1], [-1, 1], [1, -1], [9, 9], [9, 9]], np.float32)
     valid = np.arange(8) < 6
     ctx = make_ctx(num_selected=3, archive_size=8)
     state = make_state(make_archive(rewards, descriptors, valid))
+    assert brute_force("pair", rewards, descriptors, valid, 3) == [0, 4, 5]
+    det = jax.jit(lambda key: dos.DET.select(ctx, state, key))(jax.random.key(0))
+    assert sorted(np.asarray(det.indices).tolist()) == brute_force("det", rewards, descriptors, valid, 3)
     selection = jax.jit(lambda key: dos.PAIR.select(ctx, state, key))(jax.random.key(0))
-    assert sorted(np.asarray(selection.indices).tolist()) == brute_force_pair(rewards, descriptors, valid, 3)
+    assert sorted(np.asarray(selection.indices).tolist()) == [0, 4, 5]
     np.testing.assert_array_equal(selection.lambdas, [0.0, 0.5, 0.0])  # a fresh bandit: 0, 1, 0
     assert np.all(adam_counts(selection.opt_state) == 0)
     # Two valid slots for K = 3: the best policies, best first, repeated.
@@ -365,8 +380,9 @@ def test_cvt_es_selects_filled_cells_only_and_inserts_by_cell():
     np.testing.assert_array_equal(after.algo.centroids, CENTROIDS)
 
 
-def me_state(iteration=0):
-    log = common.log_add(common.log_init(8, 2), grid_scene().descriptors[:2])
+def me_state(iteration=0, extra_log_rows=()):
+    rows = jnp.concatenate([grid_scene().descriptors[:2], jnp.asarray(extra_log_rows, jnp.float32).reshape(-1, 2)])
+    log = common.log_add(common.log_init(8, 2), rows)
     return make_state(grid_scene(), algo=me_es.MEState(CENTROIDS, log), iteration=iteration)
 
 
@@ -384,18 +400,20 @@ def test_me_es_update_inserts_by_cell_and_logs_every_finite_offspring():
 
 
 def test_me_es_select_never_takes_an_empty_cell_and_alternates_lambda():
+    """Two filled cells for K = 2 (slot 1 the better), and the novelty archive also holding a
+    behaviour 0.05 from one of them: that one's novelty (k = 1, own entry skipped) is 0.05,
+    the other's about 0.9, so exploring takes the other first."""
     ctx = make_ctx(num_selected=2)
     select = jax.jit(lambda s: me_es.select(ctx, s, jax.random.key(0)))
-    for iteration, lam in ((0, 0.0), (1, 1.0), (2, 0.0)):
-        state = me_state(iteration)
-        selection = select(state)
-        # Two filled cells for K = 2: exploiting, the better (slot 1) first; exploring, both
-        # have novelty 0.906 (each other's distance), and the lower slot comes first.
-        expected = [1, 0] if lam == 0.0 else [0, 1]
-        assert np.asarray(selection.indices).tolist() == expected, iteration
-        np.testing.assert_array_equal(selection.lambdas, [lam, lam])
-        np.testing.assert_array_equal(selection.params, np.asarray(state.archive.params)[expected])
-        assert np.all(adam_counts(selection.opt_state) == 0)
+    for near, most_novel_first in (([0.4, -0.45], [0, 1]), ([-0.5, -0.45], [1, 0])):
+        for iteration, lam in ((0, 0.0), (1, 1.0), (2, 0.0)):
+            state = me_state(iteration, extra_log_rows=[near])
+            selection = select(state)
+            expected = [1, 0] if lam == 0.0 else most_novel_first
+            assert np.asarray(selection.indices).tolist() == expected, (near, iteration)
+            np.testing.assert_array_equal(selection.lambdas, [lam, lam])
+            np.testing.assert_array_equal(selection.params, np.asarray(state.archive.params)[expected])
+            assert np.all(adam_counts(selection.opt_state) == 0)
 
 
 # -- DvD-ES: the population, all replaced, and the Thompson bandit ------------------------
