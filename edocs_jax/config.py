@@ -113,7 +113,8 @@ class Config:
     candidates_per_cluster: int = 2
     """M: a cluster's representative is drawn uniformly from its M best policies."""
     archive_size: int = 20
-    """l: archive capacity; the warm-up fills it with l random policies."""
+    """l: archive capacity; the warm-up adds l random policies to it by the archive's own
+    insertion rule, so it starts with at most l (``edocs_jax.loop.warm_up``)."""
     insert_threshold: float | None = None
     """Behaviour distance above which a new policy is added rather than compared; None: the env's."""
     kmeans_steps: int = 30

@@ -294,9 +294,20 @@ def insert_archive(ctx: Context, state: LoopState, policies: Offspring) -> LoopS
 
 
 def warm_up(ctx: Context, algorithm: Any, key: jax.Array) -> LoopState:
-    """l random policies, evaluated and inserted into an empty archive; the bandit, the
-    observation statistics, the action characterization's states and the algorithm's own
-    state are set up here too."""
+    """Algorithm 1, lines 1-5: l random policies, evaluated and added to an empty archive
+    one by one; the bandit, the observation statistics, the action characterization's
+    states and the algorithm's own state are set up here too.
+
+    Line 4's "Add into archive A" is read as the same insertion as everywhere else
+    (``Algorithm.insert``; for EDO-CS §3.1's distance threshold), not as filling the l
+    slots unconditionally: §3.1 states the rule for "whenever we want to add a new policy
+    into the archive", and names no exception for the warm-up. So a random policy within
+    the threshold of an archived one is compared with it and only the better one is kept,
+    and the archive after the warm-up holds *at most* l policies (fewer where random
+    policies behave alike). The algorithms' own states (the
+    populations of Vanilla ES, NSR-ES, DvD-ES; the novelty logs) take the warm-up's
+    policies as evaluated, before that insertion.
+    """
     config = ctx.config
     l = config.archive_size
     init_key, eval_key, states_key, algo_key, key = jax.random.split(key, 5)
