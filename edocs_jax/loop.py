@@ -304,9 +304,9 @@ def warm_up(ctx: Context, algorithm: Any, key: jax.Array) -> LoopState:
     into the archive", and names no exception for the warm-up. So a random policy within
     the threshold of an archived one is compared with it and only the better one is kept,
     and the archive after the warm-up holds *at most* l policies (fewer where random
-    policies behave alike). The algorithms' own states (the
-    populations of Vanilla ES, NSR-ES, DvD-ES; the novelty logs) take the warm-up's
-    policies as evaluated, before that insertion.
+    policies behave alike). The algorithms' own states (the populations of Vanilla ES,
+    NSR-ES and DvD-ES, the novelty logs) take the warm-up's policies as evaluated, before
+    that insertion.
     """
     config = ctx.config
     l = config.archive_size
