@@ -8,8 +8,14 @@ Each run gets its own results folder, ``<results-dir>/<env>_<algo>_seed<seed>-<h
 (``hash``: six hex digits of the config's fields that change results), or
 ``<results-dir>/<name>/`` with ``--name``. A folder that holds a finished run is never
 overwritten unless ``--overwrite`` says so. Metrics stream to ``metrics.jsonl`` there as
-the run goes (unless ``--metrics-path`` says elsewhere). ``--checkpoint-dir`` turns
-checkpoints on; ``--resume`` / ``--auto-resume`` continue a run from its latest one.
+the run goes (unless ``--metrics-path`` says elsewhere), and checkpoints are saved in its
+``checkpoints/`` folder every ``--checkpoint-every`` iterations (``--checkpoint-dir`` says
+elsewhere); ``--resume`` / ``--auto-resume`` continue a run from its latest one.
+
+Ctrl-C (SIGINT), or a scheduler's SIGTERM, ends the run after the chunk that is running,
+saves a checkpoint, prints one line with the command that continues it, and exits with the
+shell's status for the signal (130, 143). A run stopped before its first checkpoint leaves
+nothing in its results folder: a folder holds a resumable checkpoint or nothing.
 
 On a task with a goal behind a wall the run ends with a sentence on what it reached; on
 the point maze the main job also runs Vanilla ES at the same budget (``--compare``), so the
@@ -27,7 +33,9 @@ import inspect
 import json
 import os
 import re
+import shlex
 import shutil
+import signal
 import sys
 import textwrap
 from pathlib import Path
@@ -67,6 +75,20 @@ FILE_NOTES = {
 
 class UsageError(Exception):
     """A mistake on the command line: shown as a one-line error, without a traceback."""
+
+
+class Stopped(Exception):
+    """A run stopped by a signal (``signum``) after ``iteration`` of ``total`` iterations (None:
+    not known, it had not reached its loop), its latest checkpoint ``saved`` (None: none) in
+    ``checkpoint_dir``."""
+
+    def __init__(
+        self, signum: int, iteration: int | None, total: int | None, saved: int | None, checkpoint_dir: str | None
+    ):
+        super().__init__(signum, iteration, total, saved, checkpoint_dir)
+        self.signum, self.iteration, self.total, self.saved, self.checkpoint_dir = (
+            signum, iteration, total, saved, checkpoint_dir
+        )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -259,15 +281,22 @@ def clear_results(folder: Path, checkpoint_dir: Path) -> None:
         shutil.rmtree(checkpoint_dir)
 
 
-def check_checkpoints(config: Config, resume: bool | str) -> None:
+def check_checkpoints(config: Config, resume: bool | str, default: bool = False) -> None:
     """The checkpoint folder is in the state the flags expect: empty for a fresh run, holding
-    a checkpoint for --resume. Said in the command line's words, before anything compiles."""
+    a checkpoint for --resume. Said in the command line's words, before anything compiles.
+    ``default``: the folder is the results folder's own ``checkpoints/``, not --checkpoint-dir."""
     if config.checkpoint_dir is None:
         return
     from edocs_jax import checkpoint
 
     folder = config.checkpoint_dir
     saved = checkpoint.steps(folder)
+    if not resume and saved and default:
+        raise UsageError(
+            f"{folder} holds the checkpoints of an unfinished run of this config (iterations {saved}): pass "
+            "--resume to continue it, --auto-resume to continue it whenever there is one, or --overwrite to "
+            "start afresh"
+        )
     if not resume and saved:
         raise UsageError(
             f"--checkpoint-dir {folder} already holds checkpoints of a run (iterations {saved}): pass --resume to "
@@ -338,12 +367,13 @@ def run_one(
         raise UsageError(str(error)) from None
     out = run_folder(args.results_dir, resolved, args.name if checkpoints else None)
     default_checkpoints = out / "checkpoints"
-    if checkpoints and resume and config.checkpoint_dir is None:
-        config = config.replace(checkpoint_dir=str(default_checkpoints))
+    if checkpoints and config.checkpoint_dir is None:  # every main run can be resumed
+        config = config.replace(checkpoint_dir=str(default_checkpoints), checkpoint_every=checkpoint_interval(config))
     if not checkpoints:
         config = config.replace(checkpoint_dir=None)
     if config.metrics_path is None or not checkpoints:
         config = config.replace(metrics_path=str(out / "metrics.jsonl"))
+    default = config.checkpoint_dir == str(default_checkpoints)
     resumable = bool(resume) and config.checkpoint_dir is not None and bool(checkpoint.steps(config.checkpoint_dir))
     if report.is_finished(out) and not resumable:
         if not checkpoints:  # the comparison: the same config and seed give the same result, so it stands
@@ -354,16 +384,71 @@ def run_one(
                 "result): pass --overwrite to run it again, or --name NAME to write another folder"
             )
         clear_results(out, default_checkpoints)
-    check_checkpoints(config, resume)
+    elif args.overwrite and default and not resume:  # an unfinished run's checkpoints, replaced as asked
+        clear_results(out, default_checkpoints)
+    check_checkpoints(config, resume, default)
     print(budget_line(resolved), flush=True)
     try:
         result = train(config, env, resume=resume)
     except CheckpointError as error:
         raise UsageError(str(error)) from None
+    except BaseException as error:
+        saved = checkpoint.steps(config.checkpoint_dir) if config.checkpoint_dir is not None else []
+        if not saved:
+            remove_unresumable(out, config)
+        if isinstance(error, KeyboardInterrupt):
+            signum = getattr(error, "signum", signal.SIGINT)  # a plain KeyboardInterrupt: Ctrl-C
+            iteration, total = getattr(error, "iteration", None), getattr(error, "total", None)
+            raise Stopped(signum, iteration, total, saved[-1] if saved else None, config.checkpoint_dir) from None
+        raise
     paths = report.write_results(result, env, out)
     if config.metrics_path is not None:
         paths = {"metrics_jsonl": Path(config.metrics_path), **paths}
     return out, {k: v[-1] for k, v in result.metrics.items() if v.ndim == 1}, paths
+
+
+def checkpoint_interval(config: Config) -> int:
+    """``--checkpoint-every`` for the results folder's checkpoints: as given, except that the
+    default is rounded up to a multiple of ``--log-every`` (checkpoints fall on chunk ends),
+    so that ``--log-every`` alone is never an error."""
+    every, default = config.checkpoint_every, Config.__dataclass_fields__["checkpoint_every"].default
+    if every != default or every % config.log_every == 0:
+        return every  # a value given that is not a multiple is refused by Config, naming both
+    return -(-every // config.log_every) * config.log_every
+
+
+def remove_unresumable(out: Path, config: Config) -> None:
+    """What a run stopped before its first checkpoint wrote in its results folder ``out``: its
+    metrics stream and its checkpoint folder, and ``out`` itself if that leaves it empty."""
+    metrics = Path(config.metrics_path) if config.metrics_path is not None else None
+    if metrics is not None and metrics.parent == out:
+        metrics.unlink(missing_ok=True)
+    folder = out / "checkpoints"
+    if config.checkpoint_dir is not None and Path(config.checkpoint_dir) == folder and folder.is_dir():
+        shutil.rmtree(folder)  # no complete step: at most a save cut short
+    if out.is_dir() and not any(out.iterdir()):
+        out.rmdir()
+
+
+def stopped_line(stopped: Stopped, argv: list[str]) -> str:
+    """The one line printed when a signal stops a run: where it stopped, and how to go on."""
+    name = signal.Signals(stopped.signum).name
+    if stopped.saved is None:
+        return f"Stopped by {name} before the first checkpoint: nothing was saved; run the same command to start again."
+    where = f" at iteration {stopped.iteration} of {stopped.total}" if stopped.iteration is not None else ""
+    return (
+        f"Stopped by {name}{where}; the checkpoint of iteration {stopped.saved} is in {stopped.checkpoint_dir}. "
+        f"Continue with: {resume_command(argv)}"
+    )
+
+
+def resume_command(argv: list[str]) -> str:
+    """The command line that continues a run started by ``argv``: the same flags with
+    ``--resume`` (``--auto-resume`` kept as it is; ``--overwrite`` dropped: it would start afresh)."""
+    kept = [a for a in argv if a not in ("--resume", "--overwrite")]
+    if "--auto-resume" not in kept:
+        kept.append("--resume")
+    return " ".join([program_name(), *map(shlex.quote, kept)])
 
 
 def cpu_note(env_name: str, platform: str) -> str | None:
@@ -381,15 +466,48 @@ def cpu_note(env_name: str, platform: str) -> str | None:
 
 
 def main(argv: list[str] | None = None) -> Path:
-    """Parses the command line, runs it, prints the summary; returns the results folder."""
+    """Parses the command line, runs it, prints the summary; returns the results folder.
+
+    SIGTERM is turned into the exception that Ctrl-C raises, so that both stop the run
+    the same way (:class:`edocs_jax.multi.RunInterrupted`, raised between chunks, where the
+    loop saves a checkpoint first) and neither prints a traceback."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    previous = terminate_as_interrupt()
     try:
         return _main(argv)
     except UsageError as error:
         usage_error(str(error))
         raise SystemExit(2) from None
+    except Stopped as stopped:
+        print(stopped_line(stopped, argv), file=sys.stderr, flush=True)
+        raise SystemExit(128 + stopped.signum) from None  # the shell's status: 130 for SIGINT, 143 for SIGTERM
+    except KeyboardInterrupt as error:  # outside a run: before it, or while writing its results
+        signum = getattr(error, "signum", signal.SIGINT)
+        print(f"Stopped by {signal.Signals(signum).name}.", file=sys.stderr, flush=True)
+        raise SystemExit(128 + signum) from None
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
-def _main(argv: list[str] | None) -> Path:
+def terminate_as_interrupt() -> Any:
+    """Makes SIGTERM raise :class:`~edocs_jax.multi.RunInterrupted`, as Ctrl-C raises
+    KeyboardInterrupt; the handler it replaces (None off the main thread, where it cannot)."""
+    import threading
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def interrupt(signum: int, frame: Any) -> None:
+        from edocs_jax.multi import RunInterrupted
+
+        raise RunInterrupted(signum)
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    return signal.SIG_DFL if previous is None else previous
+
+
+def _main(argv: list[str]) -> Path:
     args, config = parse(argv)
     from edocs_jax.train import make_env
 
@@ -409,7 +527,14 @@ def _main(argv: list[str] | None) -> Path:
     if other is not None:
         # The same budget: the same ES generations in all (selection.num_iterations).
         baseline = config.replace(algo=other, fixed_lambda=None, clustering="kmeans", metrics_path=None)
-        baseline_out, baseline_final, _ = run_one(args, baseline, env, False, checkpoints=False)
+        try:
+            baseline_out, baseline_final, _ = run_one(args, baseline, env, False, checkpoints=False)
+        except Stopped as stopped:  # the main run is saved at its end: --resume runs only the comparison
+            from edocs_jax import checkpoint
+
+            folder = config.checkpoint_dir or str(out / "checkpoints")
+            saved = checkpoint.steps(folder)
+            raise Stopped(stopped.signum, None, None, saved[-1] if saved else None, folder) from None
         lines.append(summary_line(baseline, baseline_final, ", at the same budget,"))
     print()
     print("\n".join(lines))

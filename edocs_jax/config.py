@@ -181,9 +181,11 @@ class Config:
     checkpoint_dir: str | None = None
     """Folder of the run's checkpoints (orbax); None: no checkpoints. ``train(config,
     resume=True)`` continues from the latest one (``edocs_jax.checkpoint``)."""
-    checkpoint_every: int = 100
+    checkpoint_every: int = 10
     """Iterations between checkpoints (and one at the end); a multiple of ``log_every``
-    when ``checkpoint_dir`` is set, so that checkpoints fall on chunk ends."""
+    when ``checkpoint_dir`` is set, so that checkpoints fall on chunk ends. The default is
+    every chunk of the default ``log_every``: a restarted job (``resume="auto"``) loses at
+    most one chunk."""
     checkpoint_keep: int = 3
     """How many of the newest checkpoints are kept."""
     metrics_path: str | None = None

@@ -192,3 +192,46 @@ class TensorBoardSink:
 
     def close(self) -> None:
         self.writer.close()
+
+
+def with_seed_column(rows: Mapping[str, np.ndarray], seeds: tuple[int, ...]) -> dict[str, np.ndarray]:
+    """Rows of seeds run together, (iterations, S, ...) per name, as one row per iteration and
+    seed (iteration-major, then the seeds in order), with a ``seed`` column first."""
+    if not rows:
+        return {}
+    count = len(next(iter(rows.values())))
+    flat = {"seed": np.tile(np.asarray(seeds), count)}
+    for name, values in rows.items():
+        values = np.asarray(values)
+        flat[name] = values.reshape(count * len(seeds), *values.shape[2:])
+    return flat
+
+
+class SeedsJsonlSink(JsonlSink):
+    """:class:`JsonlSink` for seeds run together: a line per iteration and seed, each with
+    its ``seed``, from rows (iterations, S, ...)."""
+
+    def __init__(self, path: str | os.PathLike, rows: Mapping[str, np.ndarray], seeds: tuple[int, ...]):
+        self.seeds = tuple(seeds)
+        super().__init__(path, with_seed_column(rows, self.seeds))
+
+    def write(self, rows: Mapping[str, np.ndarray]) -> None:
+        super().write(with_seed_column(rows, self.seeds))
+
+
+class SeedsTensorBoardSink:
+    """TensorBoard for seeds run together: the event files of seed ``s`` in ``<logdir>/seed<s>``,
+    which TensorBoard shows as one run per seed."""
+
+    def __init__(self, logdir: str | os.PathLike, seeds: tuple[int, ...]):
+        self.sinks: list[TensorBoardSink] = []
+        for seed in seeds:
+            self.sinks.append(TensorBoardSink(Path(logdir) / f"seed{seed}"))
+
+    def write(self, rows: Mapping[str, np.ndarray]) -> None:
+        for i, sink in enumerate(self.sinks):
+            sink.write({name: np.asarray(values)[:, i] for name, values in rows.items()})
+
+    def close(self) -> None:
+        for sink in self.sinks:
+            sink.close()

@@ -8,6 +8,8 @@ the budget in the last chunk are skipped by ``lax.cond``.
 Between chunks the host saves checkpoints (:mod:`edocs_jax.checkpoint`), streams metrics
 to JSONL and TensorBoard and updates the progress bar (:mod:`edocs_jax.metrics`); a run
 resumed from a checkpoint skips the warm-up and continues with the same compiled chunk.
+That host loop is one for a run of one seed and for seeds vmapped together
+(:func:`edocs_jax.multi.drive`); this module builds what it runs.
 """
 
 from __future__ import annotations
@@ -27,8 +29,8 @@ from edocs_jax import envs, es, selection
 from edocs_jax import sharding as sharding_lib
 from edocs_jax.archive import Archive
 from edocs_jax.config import Config
-from edocs_jax.loop import Context, LoopState, iteration, warm_up
-from edocs_jax.metrics import JsonlSink, MetricsHistory, ProgressBar, TensorBoardSink
+from edocs_jax.loop import Context, LoopState, iteration
+from edocs_jax.metrics import MetricsHistory
 from edocs_jax.policy import make_policy
 
 
@@ -40,7 +42,8 @@ class TrainResult:
     ``valid``, ``order``), as NumPy arrays. ``metrics``: a dict of arrays with one row per
     iteration. ``state``: the final loop state (device arrays). ``config``: the config
     with the env's defaults filled in. ``resumed_from``: the iteration of the checkpoint
-    the run continued from (None for a run from the start).
+    the run continued from (None for a run from the start). ``timings``: seconds to build,
+    warm up or restore, reach the compiled loop, run the first chunk and the loop, and save.
     """
 
     archive: Archive
@@ -49,6 +52,7 @@ class TrainResult:
     config: Config
     timings: dict[str, float]
     resumed_from: int | None = None
+    finished: bool = True  # False when ``on_chunk`` stopped the run before its budget
 
     @property
     def best_params(self) -> np.ndarray:
@@ -172,6 +176,7 @@ def train(
     resume: bool | Literal["auto"] = False,
     *,
     progress: Callable[[dict], None] | None = None,
+    on_chunk: Callable[[int, LoopState], bool | None] | None = None,
 ) -> TrainResult:
     """Runs ``config`` to the end and returns the archive, per-iteration metrics and state.
 
@@ -183,76 +188,32 @@ def train(
     would mix with its own). A resumed run equals the uninterrupted one; see
     :mod:`edocs_jax.checkpoint` for what is saved and which config fields may differ.
     ``progress``: called on the host after every chunk with the latest metrics row (the
-    command line's progress bar uses it).
+    command line's progress bar uses it). ``on_chunk(done, state)``: called after every
+    chunk with the iterations done and the loop state; True stops the run there, saved
+    (with ``checkpoint_dir``), and the result holds the iterations done (``finished`` False).
 
     Outputs between chunks, in this order: the checkpoint (every ``checkpoint_every``
-    iterations and at the end), a line per iteration to ``config.metrics_path`` (JSONL,
-    appended and flushed, so a crash leaves whole lines), TensorBoard scalars when
+    iterations, on a stop, and at the end), a line per iteration to ``config.metrics_path``
+    (JSONL, appended and flushed, so a crash leaves whole lines), TensorBoard scalars when
     ``config.tensorboard_dir`` is set, the progress bar unless ``config.quiet``, and
-    ``progress``.
+    ``progress``. With a checkpoint folder, SIGINT (Ctrl-C) or SIGTERM ends the run after
+    the chunk that is running, saves it, and raises
+    :class:`~edocs_jax.multi.RunInterrupted`; ``resume=True`` continues it.
+
+    This is the one-seed case of the host loop of :func:`edocs_jax.multi.train_seeds`
+    (:func:`edocs_jax.multi.drive`), on the un-vmapped program.
     """
-    check_resume(config, resume)
-    started = time.perf_counter()
-    ctx, algorithm = build(config, env)
-    config = ctx.config
-    timings: dict[str, float] = {}
-    key = jax.random.key(config.seed)
-    chunk_fn = make_chunk(ctx, algorithm)
-    store = None if config.checkpoint_dir is None else checkpoint_lib.Checkpointer(
-        config.checkpoint_dir, config.checkpoint_keep
-    )
-    sinks: list[Any] = []
-    bar = None
-    try:
-        tensorboard = None if config.tensorboard_dir is None else TensorBoardSink(config.tensorboard_dir)  # fail early
-        signature = checkpoint_lib.run_signature(ctx) if store is not None else None
-        warm_fn = jax.jit(lambda key: warm_up(ctx, algorithm, key))
-        abstract_state = lambda: jax.eval_shape(warm_fn, key)  # noqa: E731
-        restored = restore_run(store, signature, resume, key, abstract_state, chunk_fn, timings)
-        state, history, compiling = start_run(ctx, warm_fn, chunk_fn, key, restored, timings)
-        done = int(state.iteration)
-        if config.metrics_path is not None:
-            sinks.append(JsonlSink(config.metrics_path, history.rows()))
-        if tensorboard is not None:
-            sinks.append(tensorboard)
-        last_saved = done
-        chunk = compiling.result()
-        timings["to_compiled_loop_s"] = time.perf_counter() - started
-        bar = None if config.quiet else ProgressBar(ctx.num_iterations, done)
-        start = time.perf_counter()
-        while done < ctx.num_iterations:
-            state, metrics = chunk(state)
-            metrics = jax.device_get(metrics)
-            kept = int(state.iteration) - done  # rows past the budget were skipped
-            done += kept
-            rows = {k: v[:kept] for k, v in metrics.items()}
-            history.extend(rows)
-            latest = {k: v[kept - 1] for k, v in metrics.items()}
-            timings.setdefault("first_chunk_s", time.perf_counter() - start)
-            last_saved = save_if_due(
-                store, config, signature, last_saved, done, ctx.num_iterations, state, history, timings
-            )
-            for sink in sinks:
-                sink.write(rows)
-            if bar is not None:
-                bar.update(kept, latest)
-            if progress is not None:
-                progress(latest)
-        timings["loop_s"] = time.perf_counter() - start
-    finally:
-        for sink in sinks:
-            sink.close()
-        if bar is not None:
-            bar.close()
-        if store is not None:
-            store.close()
+    from edocs_jax.multi import drive  # the shared host loop, which builds on this module
+
+    run = drive(config, env, resume, None, on_chunk=on_chunk, progress=progress)
     return TrainResult(
-        archive=jax.device_get(state.archive),
-        metrics=history.rows(),
-        state=state,
-        config=ctx.config,
-        timings=timings,
-        resumed_from=None if restored is None else restored.step,
+        archive=jax.device_get(run.state.archive),
+        metrics=run.metrics,
+        state=run.state,
+        config=run.config,
+        timings=run.timings,
+        resumed_from=run.resumed_from,
+        finished=run.finished,
     )
 
 

@@ -546,7 +546,7 @@ def test_the_command_line_resumes_and_streams_metrics(monkeypatch, tmp_path, fla
     assert out.parent == tmp_path and out.name.startswith("point_maze_edocs_seed0-")
     assert seen["resume"] == resume
     assert seen["config"].metrics_path == str(out / "metrics.jsonl")
-    assert seen["config"].checkpoint_dir == (str(out / "checkpoints") if resume else None)
+    assert seen["config"].checkpoint_dir == str(out / "checkpoints")  # every run can be resumed
 
 
 # -- train_seeds: checkpoints of the stacked run ------------------------------------------------
