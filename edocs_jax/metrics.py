@@ -4,8 +4,10 @@ The compiled loop returns one row of metrics per iteration (:func:`edocs_jax.loo
 between chunks the host keeps them (:class:`MetricsHistory`, whose rows checkpoints store),
 streams them to a JSONL file (:class:`JsonlSink`) and to TensorBoard
 (:class:`TensorBoardSink`), and shows the latest on a progress bar (:class:`ProgressBar`,
-which the command line and sweeps use for their own runs too). :func:`edocs_jax.train`
-opens the outputs a config asks for; results written after a run are
+which the command line and sweeps use for their own runs too). The host loop of every
+run (:func:`edocs_jax.multi.drive`) opens the outputs a config asks for; a run of seeds
+vmapped together streams a line per iteration and seed (:class:`SeedsJsonlSink`) and a
+TensorBoard run per seed (:class:`SeedsTensorBoardSink`). Results written after a run are
 :mod:`edocs_jax.report`'s.
 """
 

@@ -539,7 +539,8 @@ def test_the_command_line_resumes_and_streams_metrics(monkeypatch, tmp_path, fla
         raise Called
 
     monkeypatch.setattr(train_module, "train", fake_train)
-    monkeypatch.setattr(checkpoint, "steps", lambda folder: [10])  # --resume needs a checkpoint to find
+    if resume:  # --resume needs a checkpoint to find; a fresh run, an empty folder
+        monkeypatch.setattr(checkpoint, "steps", lambda folder: [10])
     with pytest.raises(Called):
         cli.main(["--results-dir", str(tmp_path), "--num-generations", "100", *flags])
     out = Path(seen["config"].metrics_path).parent

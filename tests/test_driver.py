@@ -1,0 +1,255 @@
+"""The one host loop behind ``train`` and ``train_seeds`` (``edocs_jax.multi.drive``): the
+same outputs for both, stopping (``on_chunk``, SIGINT, SIGTERM) with a checkpoint saved,
+and the command line's checkpoints in its results folder, Ctrl-C included.
+
+The runs are on the tiny point maze; the compiled programs are shared through the
+session's persistent compilation cache (tests/conftest.py), which the command-line
+subprocess inherits.
+"""
+
+import json
+import os
+import shlex
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import edocs_jax
+import edocs_jax.__main__ as cli
+from edocs_jax import Config, checkpoint, multi
+from edocs_jax.metrics import MetricsHistory
+from edocs_jax.multi import RunInterrupted, train_seeds
+
+ROOT = Path(__file__).resolve().parents[1]
+# 8 iterations of chunks of 2: room to stop in the middle.
+TINY = dict(num_generations=120, generations_per_iteration=5, num_pairs=8, archive_size=8, novelty_k=3,
+            num_selected=3, episode_length=20, hidden_sizes=(8,), log_every=2, quiet=True)
+ITERATIONS = 8
+SEEDS = (0, 3)
+
+
+def assert_same_run(a, b):
+    """Bit-for-bit equality of two runs' archives and metrics."""
+    for name in ("params", "rewards", "descriptors", "valid"):
+        np.testing.assert_array_equal(getattr(a.archive, name), getattr(b.archive, name), err_msg=name)
+    assert a.metrics.keys() == b.metrics.keys()
+    for name in a.metrics:
+        np.testing.assert_array_equal(a.metrics[name], b.metrics[name], err_msg=name)
+
+
+@pytest.fixture(scope="module")
+def reference():
+    """The uninterrupted one-seed run."""
+    return edocs_jax.train(Config(**TINY))
+
+
+def recorder():
+    """A ``progress`` callback that keeps every row it gets, and the list it keeps them in."""
+    rows = []
+    return rows, rows.append
+
+
+# -- one loop, the same outputs --------------------------------------------------------------
+
+
+def test_train_and_train_seeds_give_the_same_outputs(tmp_path, capfd):
+    one_rows, one_progress = recorder()
+    chunks = []
+    config = Config(**{**TINY, "quiet": False}, metrics_path=str(tmp_path / "one.jsonl"),
+                    tensorboard_dir=str(tmp_path / "tb_one"))
+    one = edocs_jax.train(config, progress=one_progress, on_chunk=lambda done, state: chunks.append(done))
+    assert chunks == [2, 4, 6, 8] and [int(r["iteration"]) for r in one_rows] == [2, 4, 6, 8]
+    lines = [json.loads(line) for line in (tmp_path / "one.jsonl").read_text().splitlines()]
+    assert [line["iteration"] for line in lines] == list(range(1, ITERATIONS + 1))
+    assert list((tmp_path / "tb_one").glob("events.out.tfevents.*"))
+    assert "best=" in capfd.readouterr().err  # the progress bar
+
+    seeds_rows, seeds_progress = recorder()
+    seeds_chunks = []
+    config = config.replace(metrics_path=str(tmp_path / "seeds.jsonl"), tensorboard_dir=str(tmp_path / "tb"))
+    both = train_seeds(config, SEEDS, progress=seeds_progress,
+                       on_chunk=lambda done, state: seeds_chunks.append(done))
+    assert seeds_chunks == [2, 4, 6, 8] and "best=" in capfd.readouterr().err
+    assert seeds_rows[-1]["best_reward"].shape == (len(SEEDS),)
+    np.testing.assert_array_equal(seeds_rows[-1]["best_reward"], both.metrics["best_reward"][:, -1])
+    # JSONL: a line per iteration and seed, with the seed, in the order iteration, then seed.
+    lines = [json.loads(line) for line in (tmp_path / "seeds.jsonl").read_text().splitlines()]
+    assert [(line["iteration"], line["seed"]) for line in lines] == [
+        (i, s) for i in range(1, ITERATIONS + 1) for s in SEEDS
+    ]
+    for i, seed in enumerate(SEEDS):
+        mine = [line for line in lines if line["seed"] == seed]
+        np.testing.assert_array_equal([line["best_reward"] for line in mine], both.metrics["best_reward"][i])
+        assert [line["selected"] for line in mine] == both.metrics["selected"][i].tolist()
+        assert list((tmp_path / "tb" / f"seed{seed}").glob("events.out.tfevents.*"))
+    # The same timings from the same loop.
+    expected = {"build_s", "warm_up_s", "to_compiled_loop_s", "first_chunk_s", "loop_s"}
+    assert set(one.timings) == set(both.timings) == expected
+
+
+def test_the_progress_bar_of_seeds_shows_all_steps_the_best_seed_and_the_smallest_archive():
+    latest = {"env_steps": np.array([10.0, 30.0]), "best_reward": np.array([np.nan, -2.0]),
+              "archive_size": np.array([5, 3]), "iteration": np.array([4, 4])}
+    assert multi.seeds_summary(latest) == {"env_steps": 40.0, "best_reward": -2.0, "archive_size": 3}
+
+
+# -- stopping: on_chunk and signals -----------------------------------------------------------
+
+
+def test_on_chunk_stops_a_single_run_saved_and_a_resume_finishes_it(reference, tmp_path):
+    config = Config(**TINY, checkpoint_dir=str(tmp_path / "ck"), checkpoint_every=4)
+    stopped = edocs_jax.train(config, on_chunk=lambda done, state: done >= 2)
+    assert not stopped.finished and len(stopped.metrics["iteration"]) == 2
+    assert checkpoint.steps(config.checkpoint_dir) == [2]  # a stop saves, off the interval too
+    resumed = edocs_jax.train(config, resume=True)
+    assert resumed.finished and resumed.resumed_from == 2
+    assert_same_run(reference, resumed)
+
+
+def send_at(iteration, signum, times=1):
+    """A ``progress`` callback that sends this process ``signum`` (``times`` times) after ``iteration``."""
+
+    def progress(latest):
+        if int(latest["iteration"]) == iteration:
+            for _ in range(times):
+                os.kill(os.getpid(), signum)
+
+    return progress
+
+
+@pytest.mark.parametrize("signum,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_ends_the_chunk_saves_and_the_run_resumes(reference, tmp_path, signum, code):
+    handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    config = Config(**TINY, checkpoint_dir=str(tmp_path / "ck"), metrics_path=str(tmp_path / "m.jsonl"))
+    with pytest.raises(RunInterrupted) as stop:
+        edocs_jax.train(config, progress=send_at(2, signum))
+    # The signal came after the chunk ending at 2; the next chunk ran to its end, then the run stopped.
+    assert (stop.value.signum, stop.value.iteration, stop.value.total, stop.value.exit_code) == (signum, 4, 8, code)
+    assert stop.value.checkpoint_dir == str(Path(config.checkpoint_dir).absolute())
+    assert checkpoint.steps(config.checkpoint_dir) == [4]  # not on the interval (10): saved for the stop
+    assert {s: signal.getsignal(s) for s in handlers} == handlers  # the loop's handlers are gone
+    assert len((tmp_path / "m.jsonl").read_text().splitlines()) == 4
+    resumed = edocs_jax.train(config, resume=True)
+    assert resumed.resumed_from == 4
+    assert_same_run(reference, resumed)
+
+
+def test_a_second_signal_stops_at_once_without_saving(tmp_path):
+    config = Config(**TINY, checkpoint_dir=str(tmp_path / "ck"))
+    with pytest.raises(RunInterrupted) as stop:
+        edocs_jax.train(config, progress=send_at(2, signal.SIGINT, times=2))
+    assert stop.value.checkpoint_dir is None and stop.value.iteration is None
+    assert checkpoint.steps(config.checkpoint_dir) == []
+
+
+def test_the_default_interval_saves_a_run_of_120_iterations_by_iteration_20():
+    """A job restarted with --auto-resume after 20 of 120 iterations must not start afresh."""
+    saved = []
+
+    class Store:
+        def save(self, step, *args):
+            saved.append(step)
+
+    config, last = Config(), 0
+    for done in range(config.log_every, 121, config.log_every):
+        last = multi.save_if_due(Store(), config, {}, last, done, 120, None, MetricsHistory(120), {})
+    assert saved and saved[0] <= 20 and saved[-1] == 120
+
+
+# -- the command line -----------------------------------------------------------------------
+
+# TINY as flags, with 100 iterations: room to be stopped after a checkpoint, well before the end.
+FLAGS = ["--num-generations", "1500", "--generations-per-iteration", "5", "--num-pairs", "8", "--archive-size", "8",
+         "--novelty-k", "3", "--num-selected", "3", "--episode-length", "20", "--hidden-sizes", "8",
+         "--log-every", "2", "--quiet", "--compare", "none"]
+
+
+def results_of(folder):
+    """A finished run's metrics.json, and archive.json without its timings."""
+    archive = json.loads((folder / "archive.json").read_text())
+    archive.pop("timings", None)
+    return json.loads((folder / "metrics.json").read_text()), archive
+
+
+def test_ctrl_c_on_the_command_line_saves_and_the_printed_command_resumes(tmp_path, capsys):
+    argv = ["--results-dir", str(tmp_path / "stopped"), *FLAGS]
+    environment = {**os.environ, "PYTHONPATH": str(ROOT)}
+    child = subprocess.Popen([sys.executable, "-m", "edocs_jax", *argv], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True, env=environment, cwd=tmp_path)
+    try:
+        deadline = time.monotonic() + 240
+        folder = None
+        while time.monotonic() < deadline and child.poll() is None:
+            found = list((tmp_path / "stopped").glob("point_maze_edocs_seed0-*/checkpoints"))
+            if found and checkpoint.steps(found[0]):  # at least one chunk done and saved
+                folder = found[0]
+                child.send_signal(signal.SIGINT)
+                break
+            time.sleep(0.02)
+        out, err = child.communicate(timeout=120)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    assert folder is not None, err[-2000:]
+    assert child.returncode == 130, err[-2000:]
+    assert "Traceback" not in err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and lines[0].startswith("Stopped by SIGINT at iteration "), err
+    saved = checkpoint.steps(folder)
+    assert f"the checkpoint of iteration {saved[-1]} is in {folder}" in lines[0]
+    assert 0 < saved[-1] < 100 and not (folder.parent / "metrics.json").exists()
+    assert len((folder.parent / "metrics.jsonl").read_text().splitlines()) == saved[-1]
+    # Without --resume the same command refuses to mix a fresh run into the saved one.
+    with pytest.raises(SystemExit) as refused:
+        cli.main(argv)
+    assert refused.value.code == 2 and "--resume to continue it" in capsys.readouterr().err
+    # The printed command continues it, to exactly the uninterrupted run's results.
+    command = shlex.split(lines[0].split("Continue with: ")[1])
+    assert command[:3] == ["python", "-m", "edocs_jax"] and command[-1] == "--resume"
+    assert cli.main(command[3:]) == folder.parent
+    reference = cli.main(["--results-dir", str(tmp_path / "whole"), *FLAGS])
+    assert results_of(folder.parent) == results_of(reference)
+    assert (folder.parent / "metrics.jsonl").read_text() == (reference / "metrics.jsonl").read_text()
+
+
+def interrupt_while_compiling(monkeypatch, how):
+    """Makes the next run stop before its loop, as a Ctrl-C (or a SIGTERM) while it compiles."""
+
+    def start_run(*args, **kwargs):
+        if how == "sigterm":
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(1)  # the handler raises as soon as the signal is delivered
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(multi, "start_run", start_run)
+
+
+@pytest.mark.parametrize("how,code", [("ctrl_c", 130), ("sigterm", 143)])
+def test_a_run_stopped_before_its_first_checkpoint_leaves_nothing(tmp_path, monkeypatch, capsys, how, code):
+    handler = signal.getsignal(signal.SIGTERM)
+    interrupt_while_compiling(monkeypatch, how)
+    with pytest.raises(SystemExit) as stop:
+        cli.main(["--results-dir", str(tmp_path), *FLAGS])
+    assert stop.value.code == code
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "nothing was saved" in err
+    assert list(tmp_path.iterdir()) == []  # no folder with an empty metrics.jsonl
+    assert signal.getsignal(signal.SIGTERM) == handler  # the command line's own is gone
+
+
+def test_checkpoint_every_saves_into_the_results_folder(tmp_path):
+    out = cli.main(["--results-dir", str(tmp_path), *FLAGS, "--num-generations", "60", "--checkpoint-every", "2"])
+    assert checkpoint.steps(out / "checkpoints") == [2, 4]
+
+
+def test_the_default_interval_is_rounded_to_chunk_ends_and_a_given_one_kept():
+    assert cli.checkpoint_interval(Config(log_every=4)) == 12  # the default 10, on a chunk end
+    assert cli.checkpoint_interval(Config(log_every=5)) == 10
+    assert cli.checkpoint_interval(Config(log_every=4, checkpoint_every=6)) == 6  # Config then names the mistake
+    with pytest.raises(ValueError, match="checkpoint_every.*multiple of log_every"):
+        Config(log_every=4, checkpoint_every=6, checkpoint_dir="ck")
