@@ -170,9 +170,9 @@ FLAGS = ["--num-generations", "1500", "--generations-per-iteration", "5", "--num
 
 
 def results_of(folder):
-    """A finished run's metrics.json, and archive.json without its timings."""
+    """A finished run's metrics.json, and archive.json without its timings and its folders."""
     archive = json.loads((folder / "archive.json").read_text())
-    archive.pop("timings", None)
+    del archive["timings"], archive["config"]["checkpoint_dir"], archive["config"]["metrics_path"]
     return json.loads((folder / "metrics.json").read_text()), archive
 
 
