@@ -26,11 +26,15 @@ from edocs_jax.metrics import MetricsHistory
 from edocs_jax.multi import RunInterrupted, train_seeds
 
 ROOT = Path(__file__).resolve().parents[1]
-# 8 iterations of chunks of 2: room to stop in the middle.
-TINY = dict(num_generations=120, generations_per_iteration=5, num_pairs=8, archive_size=8, novelty_k=3,
+# tests/test_train.py's tiny run, 4 iterations in chunks of 2, and tests/test_algorithms.py's
+# vmapped one: the same programs, loaded from the compilation cache when those ran first.
+TINY = dict(num_generations=60, generations_per_iteration=5, num_pairs=8, archive_size=8, novelty_k=3,
             num_selected=3, episode_length=20, hidden_sizes=(8,), log_every=2, quiet=True)
-ITERATIONS = 8
-SEEDS = (0, 3)
+SEEDS_TINY = dict(algo="nsr_es", num_generations=6, generations_per_iteration=1, num_selected=3, archive_size=6,
+                  novelty_k=2, num_pairs=2, episode_length=8, hidden_sizes=(4,), kmeans_steps=3, kmeans_restarts=1,
+                  log_every=2, quiet=True)
+ITERATIONS = 6  # SEEDS_TINY's
+SEEDS = (0, 5)
 
 
 def assert_same_run(a, b):
@@ -60,10 +64,10 @@ def recorder():
 def test_train_and_train_seeds_give_the_same_outputs(tmp_path, capfd):
     one_rows, one_progress = recorder()
     chunks = []
-    config = Config(**{**TINY, "quiet": False}, metrics_path=str(tmp_path / "one.jsonl"),
+    config = Config(**{**SEEDS_TINY, "quiet": False}, metrics_path=str(tmp_path / "one.jsonl"),
                     tensorboard_dir=str(tmp_path / "tb_one"))
     one = edocs_jax.train(config, progress=one_progress, on_chunk=lambda done, state: chunks.append(done))
-    assert chunks == [2, 4, 6, 8] and [int(r["iteration"]) for r in one_rows] == [2, 4, 6, 8]
+    assert chunks == [2, 4, 6] and [int(r["iteration"]) for r in one_rows] == [2, 4, 6]
     lines = [json.loads(line) for line in (tmp_path / "one.jsonl").read_text().splitlines()]
     assert [line["iteration"] for line in lines] == list(range(1, ITERATIONS + 1))
     assert list((tmp_path / "tb_one").glob("events.out.tfevents.*"))
@@ -74,7 +78,7 @@ def test_train_and_train_seeds_give_the_same_outputs(tmp_path, capfd):
     config = config.replace(metrics_path=str(tmp_path / "seeds.jsonl"), tensorboard_dir=str(tmp_path / "tb"))
     both = train_seeds(config, SEEDS, progress=seeds_progress,
                        on_chunk=lambda done, state: seeds_chunks.append(done))
-    assert seeds_chunks == [2, 4, 6, 8] and "best=" in capfd.readouterr().err
+    assert seeds_chunks == [2, 4, 6] and "best=" in capfd.readouterr().err
     assert seeds_rows[-1]["best_reward"].shape == (len(SEEDS),)
     np.testing.assert_array_equal(seeds_rows[-1]["best_reward"], both.metrics["best_reward"][:, -1])
     # JSONL: a line per iteration and seed, with the seed, in the order iteration, then seed.
@@ -105,46 +109,54 @@ def test_on_chunk_stops_a_single_run_saved_and_a_resume_finishes_it(reference, t
     config = Config(**TINY, checkpoint_dir=str(tmp_path / "ck"), checkpoint_every=4)
     stopped = edocs_jax.train(config, on_chunk=lambda done, state: done >= 2)
     assert not stopped.finished and len(stopped.metrics["iteration"]) == 2
-    assert checkpoint.steps(config.checkpoint_dir) == [2]  # a stop saves, off the interval too
+    assert checkpoint.steps(config.checkpoint_dir) == [2]  # a stop saves, off the interval (4) too
     resumed = edocs_jax.train(config, resume=True)
     assert resumed.finished and resumed.resumed_from == 2
     assert_same_run(reference, resumed)
 
 
-def send_at(iteration, signum, times=1):
-    """A ``progress`` callback that sends this process ``signum`` (``times`` times) after ``iteration``."""
+def send(signum, times=1, at=2):
+    """An ``on_chunk`` callback that sends this process ``signum`` (``times`` times) after
+    iteration ``at``: as if it came while that chunk ran."""
 
-    def progress(latest):
-        if int(latest["iteration"]) == iteration:
+    def on_chunk(done, state):
+        if done == at:
             for _ in range(times):
                 os.kill(os.getpid(), signum)
 
-    return progress
+    return on_chunk
 
 
 @pytest.mark.parametrize("signum,code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_signal_ends_the_chunk_saves_and_the_run_resumes(reference, tmp_path, signum, code):
     handlers = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
     config = Config(**TINY, checkpoint_dir=str(tmp_path / "ck"), metrics_path=str(tmp_path / "m.jsonl"))
+    rows, progress = recorder()
     with pytest.raises(RunInterrupted) as stop:
-        edocs_jax.train(config, progress=send_at(2, signum))
-    # The signal came after the chunk ending at 2; the next chunk ran to its end, then the run stopped.
-    assert (stop.value.signum, stop.value.iteration, stop.value.total, stop.value.exit_code) == (signum, 4, 8, code)
+        edocs_jax.train(config, on_chunk=send(signum), progress=progress)
+    assert (stop.value.signum, stop.value.iteration, stop.value.total, stop.value.exit_code) == (signum, 2, 4, code)
     assert stop.value.checkpoint_dir == str(Path(config.checkpoint_dir).absolute())
-    assert checkpoint.steps(config.checkpoint_dir) == [4]  # not on the interval (10): saved for the stop
+    assert checkpoint.steps(config.checkpoint_dir) == [2]  # not on the interval (10): saved for the stop
+    assert [int(row["iteration"]) for row in rows] == [2]  # the chunk's outputs went out before it stopped
+    assert len((tmp_path / "m.jsonl").read_text().splitlines()) == 2
     assert {s: signal.getsignal(s) for s in handlers} == handlers  # the loop's handlers are gone
-    assert len((tmp_path / "m.jsonl").read_text().splitlines()) == 4
     resumed = edocs_jax.train(config, resume=True)
-    assert resumed.resumed_from == 4
+    assert resumed.resumed_from == 2
     assert_same_run(reference, resumed)
 
 
 def test_a_second_signal_stops_at_once_without_saving(tmp_path):
     config = Config(**TINY, checkpoint_dir=str(tmp_path / "ck"))
     with pytest.raises(RunInterrupted) as stop:
-        edocs_jax.train(config, progress=send_at(2, signal.SIGINT, times=2))
+        edocs_jax.train(config, on_chunk=send(signal.SIGINT, times=2))
     assert stop.value.checkpoint_dir is None and stop.value.iteration is None
     assert checkpoint.steps(config.checkpoint_dir) == []
+
+
+def test_without_a_checkpoint_folder_ctrl_c_is_the_usual_keyboard_interrupt():
+    with pytest.raises(KeyboardInterrupt) as stop:
+        edocs_jax.train(Config(**TINY), on_chunk=send(signal.SIGINT))
+    assert type(stop.value) is KeyboardInterrupt  # at once, from Python's own handler
 
 
 def test_the_default_interval_saves_a_run_of_120_iterations_by_iteration_20():
@@ -170,14 +182,17 @@ FLAGS = ["--num-generations", "1500", "--generations-per-iteration", "5", "--num
 
 
 def results_of(folder):
-    """A finished run's metrics.json, and archive.json without its timings and its folders."""
+    """A finished run's metrics.json, and archive.json without its timings and the config
+    fields that change no result (its folders, how often it saved)."""
     archive = json.loads((folder / "archive.json").read_text())
-    del archive["timings"], archive["config"]["checkpoint_dir"], archive["config"]["metrics_path"]
+    del archive["timings"]
+    archive["config"] = {k: v for k, v in archive["config"].items() if k not in checkpoint.RESUMABLE_FIELDS}
     return json.loads((folder / "metrics.json").read_text()), archive
 
 
 def test_ctrl_c_on_the_command_line_saves_and_the_printed_command_resumes(tmp_path, capsys):
-    argv = ["--results-dir", str(tmp_path / "stopped"), *FLAGS]
+    # Checkpoints every chunk: the first comes early, and the saves leave time to stop it before the end.
+    argv = ["--results-dir", str(tmp_path / "stopped"), *FLAGS, "--checkpoint-every", "2"]
     environment = {**os.environ, "PYTHONPATH": str(ROOT)}
     child = subprocess.Popen([sys.executable, "-m", "edocs_jax", *argv], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True, env=environment, cwd=tmp_path)
@@ -253,3 +268,30 @@ def test_the_default_interval_is_rounded_to_chunk_ends_and_a_given_one_kept():
     assert cli.checkpoint_interval(Config(log_every=4, checkpoint_every=6)) == 6  # Config then names the mistake
     with pytest.raises(ValueError, match="checkpoint_every.*multiple of log_every"):
         Config(log_every=4, checkpoint_every=6, checkpoint_dir="ck")
+
+
+class Called(Exception):
+    pass
+
+
+def test_overwrite_replaces_an_unfinished_runs_checkpoints(tmp_path, monkeypatch, capsys):
+    from edocs_jax import envs
+    from edocs_jax.train import resolve
+
+    argv = ["--results-dir", str(tmp_path), *FLAGS]
+    _, config = cli.parse(argv)
+    folder = cli.run_folder(tmp_path, resolve(config, envs.make("point_maze"))) / "checkpoints"
+    (folder / "10").mkdir(parents=True)
+    monkeypatch.setattr(checkpoint, "steps", lambda path: [10] if Path(path).is_dir() else [])
+    train_module = sys.modules["edocs_jax.train"]  # the package's ``train`` attribute is the function
+
+    def train(*args, **kwargs):
+        raise Called
+
+    monkeypatch.setattr(train_module, "train", train)
+    with pytest.raises(SystemExit):
+        cli.main(argv)
+    assert "holds the checkpoints of an unfinished run" in capsys.readouterr().err and folder.is_dir()
+    with pytest.raises(Called):
+        cli.main([*argv, "--overwrite"])
+    assert not folder.exists()
