@@ -175,8 +175,8 @@ def test_the_default_interval_saves_a_run_of_120_iterations_by_iteration_20():
 
 # -- the command line -----------------------------------------------------------------------
 
-# TINY as flags, with 100 iterations: room to be stopped after a checkpoint, well before the end.
-FLAGS = ["--num-generations", "1500", "--generations-per-iteration", "5", "--num-pairs", "8", "--archive-size", "8",
+# TINY as flags, with 40 iterations: room to be stopped after a checkpoint, well before the end.
+FLAGS = ["--num-generations", "600", "--generations-per-iteration", "5", "--num-pairs", "8", "--archive-size", "8",
          "--novelty-k", "3", "--num-selected", "3", "--episode-length", "20", "--hidden-sizes", "8",
          "--log-every", "2", "--quiet", "--compare", "none"]
 
@@ -217,7 +217,7 @@ def test_ctrl_c_on_the_command_line_saves_and_the_printed_command_resumes(tmp_pa
     assert len(lines) == 1 and lines[0].startswith("Stopped by SIGINT at iteration "), err
     saved = checkpoint.steps(folder)
     assert f"the checkpoint of iteration {saved[-1]} is in {folder}" in lines[0]
-    assert 0 < saved[-1] < 100 and not (folder.parent / "metrics.json").exists()
+    assert 0 < saved[-1] < 40 and not (folder.parent / "metrics.json").exists()
     assert len((folder.parent / "metrics.jsonl").read_text().splitlines()) == saved[-1]
     # Without --resume the same command refuses to mix a fresh run into the saved one.
     with pytest.raises(SystemExit) as refused:
