@@ -35,11 +35,11 @@ ALGORITHM_ABLATIONS: dict[str, tuple[str, ...]] = {
     "edo_dos_pair": ("fixed_lambda",),
     "edo_dos_det": ("fixed_lambda",),
 }
-"""The valid ``algo`` names, each with the ablations of Appendix A.2 (``fixed_lambda``,
-``clustering``) that the algorithm honours. The algorithms themselves
-(``edocs_jax.selection.ALGORITHMS``, registered under these names) read a Config, so their
-names and capabilities are listed here, below them, and a Config is checked at
-construction without importing them; a new algorithm is an entry in both."""
+"""The valid ``algo`` names, the one list of them, each with the ablations of Appendix A.2
+(``fixed_lambda``, ``clustering``) that the algorithm honours. The algorithms themselves read
+a Config, so their names and capabilities are listed here, below them, and a Config is
+checked at construction without importing them; ``edocs_jax.selection.ALGORITHMS`` is built
+from this list (in its order) and says at import if an implementation is missing or unlisted."""
 
 
 @dataclasses.dataclass(frozen=True)

@@ -25,7 +25,6 @@ a task that fails is recorded with its error and the next one runs.
 from __future__ import annotations
 
 import argparse
-import ast
 import dataclasses
 import json
 import os
@@ -44,20 +43,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from edocs_jax import Config, envs, train  # noqa: E402
 from edocs_jax.presets import PAPER_TASKS  # noqa: E402
 from edocs_jax.selection import ALGORITHMS  # noqa: E402
-
-
-def parse_overrides(pairs: list[str]) -> dict[str, Any]:
-    """``["num_pairs=50", "hidden_sizes=(64, 64)"]`` -> Config overrides (values as Python literals)."""
-    overrides = {}
-    for pair in pairs:
-        key, sep, value = pair.partition("=")
-        if not sep:
-            raise SystemExit(f"--set expects KEY=VALUE, got {pair!r}")
-        try:
-            overrides[key.strip()] = ast.literal_eval(value.strip())
-        except (ValueError, SyntaxError):
-            overrides[key.strip()] = value.strip()  # a bare string such as an algorithm name
-    return overrides
+from experiments.common import parse_overrides  # noqa: E402
 
 
 def bench_task(task: str, iterations: int, algo: str, backend: str, overrides: dict[str, Any]) -> dict[str, Any]:

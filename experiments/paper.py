@@ -38,9 +38,7 @@ import argparse
 import base64
 import concurrent.futures as concurrent_lib
 import dataclasses
-import json
 import os
-import platform
 import shutil
 import sys
 import tarfile
@@ -57,7 +55,15 @@ from edocs_jax.checkpoint import CheckpointError  # noqa: E402
 from edocs_jax.config import Config  # noqa: E402
 from edocs_jax.presets import tasks  # noqa: E402
 from edocs_jax.selection import ALGORITHMS, num_iterations  # noqa: E402
-from experiments.sweep import PAPER_SEEDS, comparable, parse_overrides, scalar_metrics  # noqa: E402
+from experiments.common import (  # noqa: E402
+    PAPER_SEEDS,
+    comparable,
+    package_versions,
+    parse_overrides,
+    read_json,
+    scalar_metrics,
+    write_json,
+)
 
 ROOT = Path(__file__).resolve().parents[1] / "results" / "paper"
 PARTIAL = "partial.tgz"  # the partial runs' checkpoints, committed between sessions
@@ -131,20 +137,6 @@ def result_path(entry: Entry, root: Path = ROOT) -> Path:
 
 def checkpoint_dir(entry: Entry, root: Path = ROOT) -> Path:
     return root / "checkpoints" / entry.env / entry.label
-
-
-def read_json(path: Path, default: Any = None) -> Any:
-    return json.loads(path.read_text()) if path.exists() else default
-
-
-def write_json(path: Path, data: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(data, allow_nan=True))
-    os.replace(tmp, path)
-
-
-# -- status ------------------------------------------------------------------------------
 
 
 def progress_path(entry: Entry, root: Path = ROOT) -> Path:
@@ -376,18 +368,6 @@ def device_name() -> str:
     return f"{device.platform}: {device.device_kind}"
 
 
-def versions() -> dict[str, str]:
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = {"python": platform.python_version()}
-    for name in ("jax", "jaxlib", "brax", "mujoco", "mujoco-mjx", "warp-lang"):
-        try:
-            out[name] = version(name)
-        except PackageNotFoundError:
-            pass
-    return out
-
-
 def best_policies(result: Any) -> list[dict[str, Any]]:
     """Each seed's best archived policy: parameters and observation statistics (float32, base64)."""
     out = []
@@ -436,7 +416,7 @@ def record(entry: Entry, config: Config, result: Any, known: dict[str, Any], sna
         },
         "config": comparable(config),
         "device": known["device"],
-        "versions": versions(),
+        "versions": package_versions(),
         "gpu_s": known["gpu_s"],
         "calls": known["calls"],
         "call_log": known.get("call_log", []),  # per call: wall time, share in chunks, timings

@@ -23,7 +23,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from experiments.paper import FIGURE_2, PLAN, ROOT, Entry, read_json, result_path, status, unpack  # noqa: E402
+from experiments.common import read_json  # noqa: E402
+from experiments.paper import FIGURE_2, PLAN, ROOT, Entry, result_path, status, unpack  # noqa: E402
 
 
 def finished(root: Path = ROOT, plan: tuple[Entry, ...] = PLAN) -> dict[str, dict[str, Any]]:

@@ -38,7 +38,6 @@ the paper leaves out, §4.3) is reported as skipped, with the reason, and shown 
 
 from __future__ import annotations
 
-import ast
 import dataclasses
 import itertools
 import json
@@ -54,13 +53,13 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from edocs_jax import envs  # noqa: E402
-from edocs_jax.checkpoint import RESUMABLE_FIELDS, CheckpointError  # noqa: E402
+from edocs_jax.checkpoint import CheckpointError  # noqa: E402
 from edocs_jax.config import Config  # noqa: E402
 from edocs_jax.multi import train_seeds  # noqa: E402
 from edocs_jax.selection import ALGORITHMS, num_iterations  # noqa: E402
 from edocs_jax.train import train  # noqa: E402
+from experiments.common import PAPER_SEEDS, comparable, parse_overrides, scalar_metrics, write_json  # noqa: E402
 
-PAPER_SEEDS = (2016, 2017, 2018, 2019, 2020, 2021)  # §4: "six identical seeds (2016 - 2021)"
 GRID_FIELDS = {
     "generations_per_iteration": "T'",
     "num_selected": "K",
@@ -69,8 +68,6 @@ GRID_FIELDS = {
 # The quick sweep: a small budget on the deceptive point maze.
 QUICK = dict(num_generations=300, num_pairs=20)  # with point_maze's own settings otherwise
 QUICK_ALGOS = ("edocs", "qd_rl", "nsr_es", "vanilla_es")
-TASK_SCORE_PREFIXES = ("archive_max_", "archive_min_", "archive_any_", "best_policy_")  # envs.base.EpisodeMetric
-SCALARS = ("iteration", "best_reward", "mean_reward", "archive_size", "env_steps", "nonfinite_episodes")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -114,19 +111,6 @@ class Sweep:
     """Checkpoint each run every N iterations under ``results_dir/checkpoints/`` and continue a
     run that was killed from its last checkpoint when the sweep is started again; None: no
     checkpoints (each run is one compiled chunk)."""
-
-
-def parse_overrides(items: tuple[str, ...]) -> dict[str, Any]:
-    overrides = {}
-    for item in items:
-        field, sep, text = item.partition("=")
-        if not sep or field not in {f.name for f in dataclasses.fields(Config)}:
-            raise SystemExit(f"--set {item!r}: expected FIELD=VALUE with FIELD a Config field")
-        try:
-            overrides[field] = ast.literal_eval(text)
-        except (ValueError, SyntaxError):
-            overrides[field] = text
-    return overrides
 
 
 def quick_sweep(sweep: Sweep) -> Sweep:
@@ -198,20 +182,6 @@ def checkpoint_dir(sweep: Sweep, run: Run) -> Path:
     return sweep.results_dir / "checkpoints" / run.env / Path(run.filename).stem
 
 
-def comparable(config: Config) -> dict[str, Any]:
-    """The config as stored, without the fields that do not change results."""
-    out = {k: v for k, v in dataclasses.asdict(config).items() if k != "seed" and k not in RESUMABLE_FIELDS}
-    return json.loads(json.dumps(out, default=str))
-
-
-def scalar_metrics(metrics: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """Per-iteration scalars of one seed (plus the mean λ of the iteration)."""
-    out = {k: np.asarray(metrics[k], np.float64) for k in SCALARS if k in metrics}
-    out.update({k: np.asarray(v, np.float64) for k, v in metrics.items() if k.startswith(TASK_SCORE_PREFIXES)})
-    out["mean_lambda"] = np.asarray(metrics["lambdas"], np.float64).mean(axis=-1)
-    return out
-
-
 def execute(sweep: Sweep, config: Config) -> tuple[list[dict[str, np.ndarray]], dict[str, float]]:
     """Per-seed scalar metrics of the run, and its timings.
 
@@ -246,13 +216,6 @@ def run_seeds(
         for k, v in result.timings.items():
             timings[k] = timings.get(k, 0.0) + v
     return per_seed, timings
-
-
-def write_json(path: Path, data: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(data, allow_nan=True))
-    os.replace(tmp, path)
 
 
 def run_one(sweep: Sweep, run: Run) -> dict[str, Any]:

@@ -1,6 +1,8 @@
 """The archive's insertion rule against a plain-Python reference, and Eq. (1) novelty
 against a NumPy brute force."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -145,3 +147,36 @@ def test_novelty_matches_brute_force(num_archived, k, seed):
         d = np.sort(np.linalg.norm(archived[valid] - q, axis=1))[:k]
         expected = d.mean() if len(d) else 0.0
         np.testing.assert_allclose(value, expected, rtol=1e-4, atol=1e-5)
+
+
+def numpy_novelty(point, archived, valid, k, exclude_self):
+    """Eq. (1) by brute force: the mean of the k smallest distances to valid rows, one exact
+    match (the point's own entry) dropped first when ``exclude_self``; 0 with none left."""
+    d = np.sort(np.linalg.norm(archived[valid] - point, axis=1))
+    if exclude_self and len(d) and d[0] == 0.0:
+        d = d[1:]
+    return d[:k].mean() if len(d[:k]) else 0.0
+
+
+novelty_excluding_self = jax.jit(functools.partial(archive_lib.novelty, exclude_self=True), static_argnums=3)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(1, 30), st.sampled_from([1, 3, 10, 40]), st.integers(0, 2**31 - 1))
+@example(num_archived=1, k=3, seed=0)  # a point alone in its reference: nothing else, novelty 0
+def test_novelty_excluding_self_skips_one_own_entry_as_numpy_does(num_archived, k, seed):
+    # Queries are archived rows (valid or not, one of them archived twice) and new points:
+    # only a query's own entry is skipped, never a second copy, nor anything for a new point.
+    rng = np.random.default_rng(seed)
+    archived = rng.normal(size=(30, 3)).astype(np.float32)
+    valid = (rng.random(30) < 0.7) & (np.arange(30) < num_archived)
+    valid[0] = True
+    archived[29], valid[29] = archived[0], num_archived == 30  # a duplicate of row 0 when valid
+    queries = np.concatenate([archived[[0, 1, 2, 29]], rng.normal(size=(3, 3)).astype(np.float32)])
+    ours = np.asarray(novelty_excluding_self(jnp.asarray(queries), jnp.asarray(archived), jnp.asarray(valid), k))
+    expected = [numpy_novelty(q, archived, valid, k, exclude_self=True) for q in queries]
+    np.testing.assert_allclose(ours, expected, rtol=1e-4, atol=1e-5)
+    # A query whose own entry is archived is scored on the others alone: without
+    # exclude_self it would count a distance of 0 among its k nearest.
+    with_self = np.asarray(novelty(jnp.asarray(queries[:1]), jnp.asarray(archived), jnp.asarray(valid), k))
+    np.testing.assert_allclose(with_self, [numpy_novelty(queries[0], archived, valid, k, False)], rtol=1e-4, atol=1e-5)

@@ -109,3 +109,17 @@ def test_paper_refuses_unknown_fields_and_a_behavior_without_its_threshold():
     with pytest.raises(ValueError, match="insert_threshold"):
         Config.paper("hopper", behavior="final_state")
     assert Config.paper("hopper", behavior="final_state", insert_threshold=0.5).behavior == "final_state"
+
+
+def test_the_registry_is_built_from_the_config_names_and_names_any_disagreement():
+    from edocs_jax.config import ALGORITHM_ABLATIONS
+    from edocs_jax.selection import IMPLEMENTATIONS, registry
+
+    assert list(edocs_jax.ALGORITHMS) == list(ALGORITHM_ABLATIONS)  # the one list, in its order
+    assert all(edocs_jax.ALGORITHMS[name].name == name for name in ALGORITHM_ABLATIONS)
+    with pytest.raises(ValueError, match=r"implementation: \[.new_algo.\]; implemented but not listed: none"):
+        registry((*ALGORITHM_ABLATIONS, "new_algo"), IMPLEMENTATIONS)
+    with pytest.raises(ValueError, match=r"without an implementation: none; implemented but not listed: \['edocs'\]"):
+        registry(tuple(ALGORITHM_ABLATIONS)[1:], IMPLEMENTATIONS)
+    with pytest.raises(ValueError, match="two implementations of the algorithm 'edocs'"):
+        registry(ALGORITHM_ABLATIONS, (*IMPLEMENTATIONS, IMPLEMENTATIONS[0]))

@@ -16,13 +16,15 @@ An :class:`Algorithm` is a NamedTuple of small pure functions, in the manner of 
   enter the archive, or None for §3.1's rule (``edocs_jax.loop.insert_archive``). Grid
   algorithms (CVT-ES, ME-ES) keep their grid in the archive's slots and insert by cell.
 
-Its ``ablations`` (the config fields of the paper's ablations, Appendix A.2, that it
-honours: ``"fixed_lambda"``, ``"clustering"``) are listed by name in
-``edocs_jax.config.ALGORITHM_ABLATIONS``, which ``Config`` checks at construction: it
-rejects an unknown algorithm, and an ablation set for an algorithm that would ignore it.
+Its ``name`` and its ``ablations`` (the config fields of the paper's ablations, Appendix
+A.2, that it honours: ``"fixed_lambda"``, ``"clustering"``) are listed in
+``edocs_jax.config.ALGORITHM_ABLATIONS``, the one list of the valid names, which ``Config``
+checks at construction: it rejects an unknown algorithm, and an ablation set for an
+algorithm that would ignore it.
 
-The loop (``edocs_jax.loop``) is the same for every algorithm; registering a new one is a
-new entry in ``edocs_jax.selection.ALGORITHMS`` and in ``ALGORITHM_ABLATIONS``.
+The loop (``edocs_jax.loop``) is the same for every algorithm; registering a new one is its
+name in ``ALGORITHM_ABLATIONS`` and its ``Algorithm`` in ``edocs_jax.selection.IMPLEMENTATIONS``;
+``edocs_jax.selection.ALGORITHMS`` is built from the two, and says at import if they disagree.
 """
 
 from __future__ import annotations
@@ -46,7 +48,7 @@ class Algorithm(NamedTuple):
     @property
     def ablations(self) -> tuple[str, ...]:
         """The ablation fields of Config that this algorithm honours."""
-        return ALGORITHM_ABLATIONS.get(self.name, ())
+        return ALGORITHM_ABLATIONS[self.name]
 
 
 def num_iterations(algorithm: Algorithm, config: Any) -> int:

@@ -149,45 +149,6 @@ def log_add(log: BehaviourLog, descriptors: jax.Array, keep: jax.Array | None = 
     return log
 
 
-def nearest_distances(points: jax.Array, reference: jax.Array, reference_valid: jax.Array, k: int) -> jax.Array:
-    """(n, k) Euclidean distances from each point to its k nearest valid reference rows,
-    ascending, inf where there are fewer than k.
-
-    The candidates are found on the (n, R) matrix of squared distances by expansion,
-    which stays small for long novelty archives; the k distances are then recomputed
-    from differences, so that a point's own entry is at exactly 0.
-    """
-    approx = jnp.where(reference_valid[None, :], squared_distances(points, reference), jnp.inf)
-    kk = min(k, reference.shape[0])
-    _, candidates = jax.lax.top_k(-approx, kk)  # (n, kk)
-    exact = jnp.linalg.norm(points[:, None, :] - reference[candidates], axis=-1)
-    exact = jnp.sort(jnp.where(reference_valid[candidates], exact, jnp.inf), axis=-1)
-    return jnp.pad(exact, ((0, 0), (0, k - kk)), constant_values=jnp.inf)
-
-
-def _mean_finite(distances: jax.Array) -> jax.Array:
-    finite = jnp.isfinite(distances)
-    count = jnp.sum(finite, -1)
-    total = jnp.sum(jnp.where(finite, distances, 0.0), -1)
-    return jnp.where(count > 0, total / jnp.maximum(count, 1), 0.0)
-
-
-def knn_novelty(points: jax.Array, reference: jax.Array, reference_valid: jax.Array, k: int) -> jax.Array:
-    """Eq. (1): mean distance to the k nearest valid reference rows (fewer if there are
-    fewer; 0 with none), as ``edocs_jax.archive.novelty``, for long references."""
-    return _mean_finite(nearest_distances(points, reference, reference_valid, k))
-
-
-def novelty_excluding_self(points: jax.Array, reference: jax.Array, reference_valid: jax.Array, k: int) -> jax.Array:
-    """Eq. (1) for points that are themselves in ``reference``: mean distance to the k
-    nearest valid reference rows, skipping one exact match (the point's own entry), as
-    ME-ES's archive does. With fewer than k other rows the mean runs over those; with none
-    it is 0."""
-    nearest = nearest_distances(points, reference, reference_valid, k + 1)
-    own = nearest[:, :1] == 0.0
-    return _mean_finite(jnp.where(own, nearest[:, 1:], nearest[:, :k]))
-
-
 def top_k_valid(scores: jax.Array, valid: jax.Array, k: int) -> jax.Array:
     """(k,) indices of the k best valid ``scores``, best first. With fewer than k valid
     entries the valid ones are repeated in order (at least one must be valid)."""

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 from edocs_jax import archive as archive_lib
 from edocs_jax import bandit as bandit_lib
 from edocs_jax.clustering import cluster
-from edocs_jax.loop import Context, LoopState, Offspring, Selection
+from edocs_jax.loop import Context, LoopState, Offspring, Selection, insert_archive
 from edocs_jax.selection import common
 from edocs_jax.selection.base import Algorithm
 
@@ -103,18 +103,11 @@ def reward_spread(archive: archive_lib.Archive) -> jax.Array:
 
 def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offspring) -> LoopState:
     """Algorithm 1 line 21: offspring into the archive, scaled gains into the bandit."""
-    archive, _ = archive_lib.insert_many(
-        state.archive,
-        offspring.params,
-        offspring.rewards,
-        offspring.descriptors,
-        offspring.extras,
-        ctx.config.insert_threshold,
-    )
+    state = insert_archive(ctx, state, offspring)
     if ctx.config.fixed_lambda is not None:
-        return state.replace(archive=archive)
+        return state
     gains = bandit_lib.scale_gains(offspring.rewards - selection.parent_rewards, selection.info)
-    return state.replace(archive=archive, bandit=bandit_lib.update(state.bandit, selection.arms, gains))
+    return state.replace(bandit=bandit_lib.update(state.bandit, selection.arms, gains))
 
 
 def init(ctx: Context, state: LoopState, warm: Offspring, key: jax.Array) -> None:

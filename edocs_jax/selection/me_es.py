@@ -37,6 +37,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
+from edocs_jax import archive as archive_lib
 from edocs_jax.loop import Context, LoopState, Offspring, Selection
 from edocs_jax.selection import common
 from edocs_jax.selection.base import Algorithm
@@ -90,7 +91,9 @@ def select(ctx: Context, state: LoopState, key: jax.Array) -> Selection:
     archive, algo = state.archive, state.algo
     k = ctx.config.num_selected
     log = algo.novelty_archive
-    novelty = common.novelty_excluding_self(archive.descriptors, log.descriptors, log.valid, ctx.config.novelty_k)
+    novelty = archive_lib.novelty(
+        archive.descriptors, log.descriptors, log.valid, ctx.config.novelty_k, exclude_self=True
+    )
     explore = is_explore(state)
     scores = jnp.where(explore, novelty, archive.rewards)
     slots = common.top_k_valid(scores, archive.valid, k)
@@ -101,7 +104,7 @@ def diversity(ctx: Context, state: LoopState, selection: Selection, descriptors:
     """Novelty of every perturbation against the novelty archive: (K, 2n, d) -> (K, 2n)."""
     log = state.algo.novelty_archive
     flat = descriptors.reshape(-1, descriptors.shape[-1])
-    return common.knn_novelty(flat, log.descriptors, log.valid, ctx.config.novelty_k).reshape(descriptors.shape[:2])
+    return archive_lib.novelty(flat, log.descriptors, log.valid, ctx.config.novelty_k).reshape(descriptors.shape[:2])
 
 
 def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offspring) -> LoopState:

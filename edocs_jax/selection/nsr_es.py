@@ -28,6 +28,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
+from edocs_jax import archive as archive_lib
 from edocs_jax.loop import Context, LoopState, Offspring, Selection, insert_archive
 from edocs_jax.selection import common
 from edocs_jax.selection.base import Algorithm
@@ -51,8 +52,8 @@ def init(ctx: Context, state: LoopState, warm: Offspring, key: jax.Array) -> NSR
 def selection_probabilities(ctx: Context, algo: NSRState) -> jax.Array:
     """(K,) P(m) ∝ novelty of agent m against the novelty archive (uniform if all are 0)."""
     log = algo.novelty_archive
-    novelty = common.novelty_excluding_self(
-        algo.population.descriptors, log.descriptors, log.valid, ctx.config.novelty_k
+    novelty = archive_lib.novelty(
+        algo.population.descriptors, log.descriptors, log.valid, ctx.config.novelty_k, exclude_self=True
     )
     novelty = jnp.where(jnp.isfinite(novelty), jnp.maximum(novelty, 0.0), 0.0)
     total = jnp.sum(novelty)
@@ -71,7 +72,7 @@ def diversity(ctx: Context, state: LoopState, selection: Selection, descriptors:
     """Novelty of every perturbation against the novelty archive: (1, 2n, d) -> (1, 2n)."""
     log = state.algo.novelty_archive
     flat = descriptors.reshape(-1, descriptors.shape[-1])
-    scores = common.knn_novelty(flat, log.descriptors, log.valid, ctx.config.novelty_k)
+    scores = archive_lib.novelty(flat, log.descriptors, log.valid, ctx.config.novelty_k)
     return scores.reshape(descriptors.shape[:2])
 
 

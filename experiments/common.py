@@ -1,0 +1,76 @@
+"""What the experiment scripts share (``sweep.py``, ``paper.py``, ``bench_envs.py``): the
+paper's seeds, ``--set FIELD=VALUE`` overrides, the config as stored beside a result, one
+seed's scalar metrics, and small JSON files written atomically."""
+
+from __future__ import annotations
+
+import ast
+import dataclasses
+import json
+import platform
+from collections.abc import Iterable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from edocs_jax.checkpoint import RESUMABLE_FIELDS
+from edocs_jax.config import Config
+from edocs_jax.report import atomic_write
+
+PAPER_SEEDS = (2016, 2017, 2018, 2019, 2020, 2021)  # §4: "six identical seeds (2016 - 2021)"
+TASK_SCORE_PREFIXES = ("archive_max_", "archive_min_", "archive_any_", "best_policy_")  # envs.base.EpisodeMetric
+SCALARS = ("iteration", "best_reward", "mean_reward", "archive_size", "env_steps", "nonfinite_episodes")
+
+
+def parse_overrides(items: Iterable[str]) -> dict[str, Any]:
+    """``["num_pairs=50", "hidden_sizes=(64, 64)"]`` -> Config overrides (values as Python
+    literals, else the bare string, such as an algorithm name)."""
+    fields = {f.name for f in dataclasses.fields(Config)}
+    overrides = {}
+    for item in items:
+        field, sep, text = item.partition("=")
+        field, text = field.strip(), text.strip()
+        if not sep or field not in fields:
+            raise SystemExit(f"--set {item!r}: expected FIELD=VALUE with FIELD a Config field")
+        try:
+            overrides[field] = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            overrides[field] = text
+    return overrides
+
+
+def comparable(config: Config) -> dict[str, Any]:
+    """The config as stored, without the fields that do not change results."""
+    out = {k: v for k, v in dataclasses.asdict(config).items() if k != "seed" and k not in RESUMABLE_FIELDS}
+    return json.loads(json.dumps(out, default=str))
+
+
+def scalar_metrics(metrics: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Per-iteration scalars of one seed (plus the mean λ of the iteration)."""
+    out = {k: np.asarray(metrics[k], np.float64) for k in SCALARS if k in metrics}
+    out.update({k: np.asarray(v, np.float64) for k, v in metrics.items() if k.startswith(TASK_SCORE_PREFIXES)})
+    out["mean_lambda"] = np.asarray(metrics["lambdas"], np.float64).mean(axis=-1)
+    return out
+
+
+def read_json(path: Path, default: Any = None) -> Any:
+    return json.loads(path.read_text()) if path.exists() else default
+
+
+def write_json(path: Path, data: Any) -> None:
+    """``data`` as JSON at ``path`` (folders made, written atomically; NaN kept as NaN)."""
+    atomic_write(path, json.dumps(data, allow_nan=True))
+
+
+def package_versions(names: Iterable[str] = ("jax", "jaxlib", "brax", "mujoco", "mujoco-mjx", "warp-lang")) -> dict:
+    """Python's version and each installed package's of ``names`` (absent ones left out)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": platform.python_version()}
+    for name in names:
+        try:
+            out[name] = version(name)
+        except PackageNotFoundError:
+            pass
+    return out
