@@ -72,13 +72,7 @@ def lloyd(
 
 
 def kmeans(
-    key: jax.Array,
-    points: jax.Array,
-    k: int,
-    mask: jax.Array | None = None,
-    *,
-    num_steps: int = 30,
-    n_init: int = 4,
+    key: jax.Array, points: jax.Array, k: int, mask: jax.Array | None = None, *, num_steps: int = 30, n_init: int = 4
 ) -> tuple[jax.Array, jax.Array]:
     """Clusters the rows of ``points`` (n, d) where ``mask`` (n,) is True into ``k`` clusters.
 
@@ -91,13 +85,7 @@ def kmeans(
 
 
 def kmeans_with_inertia(
-    key: jax.Array,
-    points: jax.Array,
-    k: int,
-    mask: jax.Array | None = None,
-    *,
-    num_steps: int = 30,
-    n_init: int = 4,
+    key: jax.Array, points: jax.Array, k: int, mask: jax.Array | None = None, *, num_steps: int = 30, n_init: int = 4
 ) -> tuple[jax.Array, jax.Array, jax.Array]:
     """:func:`kmeans`, also returning the inertia of the kept clustering."""
     points = jnp.asarray(points, jnp.float32)

@@ -3,8 +3,10 @@
 An :class:`Algorithm` is a NamedTuple of small pure functions, in the manner of optax's
 ``GradientTransformation``:
 
-- ``num_parents(config)``: how many policies it reproduces per iteration (static);
-- ``init(ctx, state, warm, key)``: its own state, from the warm-up's evaluated policies;
+- ``num_parents(config)``: how many policies it reproduces per iteration (static; by
+  default K, :func:`num_selected`);
+- ``init(ctx, state, warm, key)``: its own state, from the warm-up's evaluated policies
+  (by default none, :func:`no_state`);
 - ``select(ctx, state, key) -> Selection``: the parents, their optimiser states and λ;
 - ``update(ctx, state, selection, offspring) -> LoopState``: archive, bandit, population;
 - ``diversity``: the Div of the reproduction objective, or None for Eq. (1)'s novelty
@@ -35,12 +37,27 @@ from typing import Any, NamedTuple
 from edocs_jax.config import ALGORITHM_ABLATIONS
 
 
+def num_selected(config: Any) -> int:
+    """The default ``num_parents``: K (``Config.num_selected``) policies an iteration."""
+    return config.num_selected
+
+
+def one_parent(config: Any) -> int:
+    """``num_parents`` of the (1, 1) algorithms (Vanilla ES, NSR-ES)."""
+    return 1
+
+
+def no_state(ctx: Any, state: Any, warm: Any, key: Any) -> None:
+    """The default ``init``: an algorithm that keeps nothing beside the loop's archive and bandit."""
+    return None
+
+
 class Algorithm(NamedTuple):
     name: str
-    num_parents: Callable[[Any], int]
-    init: Callable[..., Any]
     select: Callable[..., Any]
     update: Callable[..., Any]
+    num_parents: Callable[[Any], int] = num_selected
+    init: Callable[..., Any] = no_state
     diversity: Callable[..., Any] | None = None
     insert: Callable[..., Any] | None = None
     scale_gradients: Callable[..., Any] | None = None

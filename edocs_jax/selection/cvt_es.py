@@ -67,11 +67,4 @@ def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offs
     return common.grid_insert_hook(ctx, state, offspring)
 
 
-ALGORITHM = Algorithm(
-    name="cvt_es",
-    num_parents=lambda config: config.num_selected,
-    init=init,
-    select=select,
-    update=update,
-    insert=common.grid_insert_hook,
-)
+ALGORITHM = Algorithm(name="cvt_es", init=init, select=select, update=update, insert=common.grid_insert_hook)

@@ -188,8 +188,6 @@ def make_select(kind: str) -> Callable[[Context, LoopState, jax.Array], Selectio
 def _algorithm(kind: str) -> Algorithm:
     return Algorithm(
         name=f"edo_dos_{kind}",
-        num_parents=lambda config: config.num_selected,
-        init=edocs.init,
         select=make_select(kind),
         update=edocs.update,
     )

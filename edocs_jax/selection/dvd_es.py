@@ -168,11 +168,5 @@ def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offs
 
 
 ALGORITHM = Algorithm(
-    name="dvd_es",
-    num_parents=lambda config: config.num_selected,
-    init=init,
-    select=select,
-    update=update,
-    diversity=diversity,
-    scale_gradients=normalize_gradients,
+    name="dvd_es", init=init, select=select, update=update, diversity=diversity, scale_gradients=normalize_gradients
 )

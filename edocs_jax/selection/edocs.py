@@ -110,14 +110,4 @@ def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offs
     return state.replace(bandit=bandit_lib.update(state.bandit, selection.arms, gains))
 
 
-def init(ctx: Context, state: LoopState, warm: Offspring, key: jax.Array) -> None:
-    return None
-
-
-ALGORITHM = Algorithm(
-    name="edocs",
-    num_parents=lambda config: config.num_selected,
-    init=init,
-    select=select,
-    update=update,
-)
+ALGORITHM = Algorithm(name="edocs", select=select, update=update)

@@ -115,11 +115,5 @@ def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offs
 
 
 ALGORITHM = Algorithm(
-    name="me_es",
-    num_parents=lambda config: config.num_selected,
-    init=init,
-    select=select,
-    update=update,
-    diversity=diversity,
-    insert=common.grid_insert_hook,
+    name="me_es", init=init, select=select, update=update, diversity=diversity, insert=common.grid_insert_hook
 )

@@ -31,7 +31,7 @@ import jax.numpy as jnp
 from edocs_jax import archive as archive_lib
 from edocs_jax.loop import Context, LoopState, Offspring, Selection, insert_archive
 from edocs_jax.selection import common
-from edocs_jax.selection.base import Algorithm
+from edocs_jax.selection.base import Algorithm, one_parent
 
 NOVELTY_WEIGHT = 0.5  # w of NSR-ES: the reward and novelty ranks averaged
 
@@ -85,10 +85,5 @@ def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offs
 
 
 ALGORITHM = Algorithm(
-    name="nsr_es",
-    num_parents=lambda config: 1,
-    init=init,
-    select=select,
-    update=update,
-    diversity=diversity,
+    name="nsr_es", num_parents=one_parent, init=init, select=select, update=update, diversity=diversity
 )

@@ -99,14 +99,4 @@ def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offs
     return insert_archive(ctx, state, offspring)
 
 
-def init(ctx: Context, state: LoopState, warm: Offspring, key: jax.Array) -> None:
-    return None
-
-
-ALGORITHM = Algorithm(
-    name="qd_rl",
-    num_parents=lambda config: config.num_selected,
-    init=init,
-    select=select,
-    update=update,
-)
+ALGORITHM = Algorithm(name="qd_rl", select=select, update=update)

@@ -14,7 +14,7 @@ import jax.numpy as jnp
 
 from edocs_jax.loop import Context, LoopState, Offspring, Selection, insert_archive
 from edocs_jax.selection import common
-from edocs_jax.selection.base import Algorithm
+from edocs_jax.selection.base import Algorithm, one_parent
 
 
 def init(ctx: Context, state: LoopState, warm: Offspring, key: jax.Array) -> common.Population:
@@ -31,10 +31,4 @@ def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offs
     return insert_archive(ctx, state, offspring).replace(algo=population)
 
 
-ALGORITHM = Algorithm(
-    name="vanilla_es",
-    num_parents=lambda config: 1,
-    init=init,
-    select=select,
-    update=update,
-)
+ALGORITHM = Algorithm(name="vanilla_es", num_parents=one_parent, init=init, select=select, update=update)
