@@ -90,3 +90,16 @@ def test_the_package_has_no_import_circle():
     done: set[str] = set()
     for name in graph:
         visit(name, ())
+
+
+def test_the_readme_runs_every_command_with_the_venv_it_sets_up_and_names_the_installed_script():
+    """The set-up makes .venv; a bare ``python`` after it fails outside the venv."""
+    import re
+
+    readme = (ROOT / "README.md").read_text()
+    assert readme.splitlines()[3].startswith("python3 -m venv .venv")  # the set-up, first command line
+    commands = re.findall(r"`([^`\n]+)`", readme) + re.findall(r"^(\S.*)$", readme, re.M)
+    bare = [c for c in commands if re.match(r"(python|pip) ", c)]
+    assert not bare, f"commands with a bare python or pip: {bare}"
+    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+    assert "edocs-train" in scripts and ".venv/bin/edocs-train --help" in readme
