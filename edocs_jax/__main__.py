@@ -97,9 +97,16 @@ class Main:
 # -- the options: Config's fields, with their valid values and plain-text help -----------------
 
 
+def strip_markup(doc: str) -> str:
+    """A docstring without its reST markup, for help text: roles (``:data:`X` `` -> X) and
+    double or single backticks go, the words and the line breaks stay."""
+    doc = re.sub(r":[a-z]+:`~?([^`]*)`", r"\1", doc)
+    return re.sub(r"``([^`]*)``|`([^`]*)`", r"\1\2", doc)
+
+
 def plain_text(doc: str) -> str:
-    """A docstring as one paragraph of plain text: no reST double backticks, no line breaks."""
-    return " ".join(re.sub(r"``([^`]*)``", r"\1", doc).split())
+    """A docstring as one paragraph of plain text: no reST markup, no line breaks."""
+    return " ".join(strip_markup(doc).split())
 
 
 def field_docs(cls: type) -> dict[str, str]:

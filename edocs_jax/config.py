@@ -83,7 +83,8 @@ class Config:
     """Environment name (``edocs_jax.envs.names()``). With an env object passed to ``train``, the
     run is labelled by that env (``edocs_jax.envs.label``) unless this is a label of the user's own."""
     algo: str = "edocs"
-    """Algorithm name (``edocs_jax.ALGORITHMS``; the valid names: :data:`ALGORITHM_ABLATIONS`)."""
+    """Algorithm name: a key of ``edocs_jax.ALGORITHMS`` (the valid names, with the ablations
+    each honours, are those of ``edocs_jax.config.ALGORITHM_ABLATIONS``)."""
     seed: int = 0
     """PRNG seed; the same config and seed give the same result."""
 

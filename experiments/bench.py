@@ -58,6 +58,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from edocs_jax.__main__ import strip_markup  # noqa: E402
 from edocs_jax.config import Config  # noqa: E402
 from edocs_jax.loop import warm_up  # noqa: E402
 from edocs_jax.train import build, make_chunk  # noqa: E402
@@ -393,7 +394,7 @@ def parse(argv: list[str]) -> dict[str, Any]:
                     raise SystemExit(f"unknown sections {sorted(unknown)}; known: {', '.join(SECTIONS)}")
                 args["sections"] = tuple(value.split(","))
         else:
-            raise SystemExit(__doc__)
+            raise SystemExit(strip_markup(__doc__))
         i += 1
     return args
 

@@ -41,6 +41,7 @@ import numpy as np
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from edocs_jax import Config, envs, train  # noqa: E402
+from edocs_jax.__main__ import strip_markup  # noqa: E402
 from edocs_jax.presets import PAPER_TASKS  # noqa: E402
 from edocs_jax.selection import ALGORITHMS  # noqa: E402
 from experiments.common import parse_overrides  # noqa: E402
@@ -89,7 +90,7 @@ def bench_task(task: str, iterations: int, algo: str, backend: str, overrides: d
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser = argparse.ArgumentParser(description=strip_markup(__doc__.split("\n\n")[0]))
     parser.add_argument("--tasks", default=",".join(PAPER_TASKS), help="comma-separated env names (default: §4's)")
     parser.add_argument("--iterations", type=int, default=3, help="EDO-CS iterations per task (>= 2 to time one)")
     parser.add_argument("--out", default="bench_envs.json", help="JSON file to write (rewritten after every task)")

@@ -41,6 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import edocs_jax  # noqa: E402
 from edocs_jax import Config  # noqa: E402
+from edocs_jax.__main__ import strip_markup  # noqa: E402
 from edocs_jax.report import atomic_write, to_jsonable  # noqa: E402
 from experiments.measure import TINY_CONFIG, device_memory  # noqa: E402
 
@@ -188,7 +189,7 @@ def table(report: dict[str, Any], every: int = 1000) -> str:
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(description=strip_markup(__doc__.splitlines()[0]))
     parser.add_argument("--iterations", type=int, default=10_000)
     parser.add_argument("--log-every", type=int, default=10, help="iterations per compiled chunk (one sample each)")
     parser.add_argument("--no-checkpoints", action="store_true", help="leave checkpoints off")

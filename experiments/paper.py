@@ -51,6 +51,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from edocs_jax.__main__ import strip_markup  # noqa: E402
 from edocs_jax.checkpoint import CheckpointError  # noqa: E402
 from edocs_jax.config import Config  # noqa: E402
 from edocs_jax.presets import tasks  # noqa: E402
@@ -435,9 +436,11 @@ def record(entry: Entry, config: Config, result: Any, known: dict[str, Any], sna
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python experiments/paper.py", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python experiments/paper.py", description=strip_markup(__doc__.splitlines()[0])
+    )
     parser.add_argument("command", choices=("status", "run", "pack"))
-    parser.add_argument("--budget-s", type=float, default=540.0, help="wall-clock seconds for `run` (default 540)")
+    parser.add_argument("--budget-s", type=float, default=540.0, help="wall-clock seconds for run (default 540)")
     parser.add_argument("--only", nargs="*", default=(), help="envs, run labels, env/label keys or figures to keep")
     parser.add_argument("--seeds", type=int, nargs="*", default=PAPER_SEEDS, help="seeds (default: 2016-2021)")
     parser.add_argument("--concurrent", type=int, default=1,

@@ -23,6 +23,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from edocs_jax.__main__ import strip_markup  # noqa: E402
 from experiments.common import read_json  # noqa: E402
 from experiments.paper import FIGURE_2, PLAN, ROOT, Entry, result_path, status, unpack  # noqa: E402
 
@@ -206,7 +207,9 @@ def report(root: Path = ROOT) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python experiments/paper_report.py", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python experiments/paper_report.py", description=strip_markup(__doc__.splitlines()[0])
+    )
     parser.add_argument("--root", type=Path, default=ROOT, help="results folder (default results/paper)")
     args = parser.parse_args(argv)
     unpack(args.root)

@@ -45,6 +45,7 @@ import jax  # noqa: E402
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from edocs_jax import sharding  # noqa: E402
+from edocs_jax.__main__ import strip_markup  # noqa: E402
 from edocs_jax.config import Config  # noqa: E402
 from experiments import measure  # noqa: E402
 
@@ -190,7 +191,7 @@ def parse(argv: list[str]) -> dict[str, Any]:
                     raise SystemExit(f"unknown modes {sorted(set(modes) - set(MODES))}; known: {', '.join(MODES)}")
                 args["modes"] = modes
         else:
-            raise SystemExit(__doc__)
+            raise SystemExit(strip_markup(__doc__))
         i += 1
     return args
 

@@ -46,9 +46,10 @@ import shutil
 import sys
 import time
 from pathlib import Path
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
+import tyro
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -74,25 +75,27 @@ QUICK_ALGOS = ("edocs", "qd_rl", "nsr_es", "vanilla_es")
 class Sweep:
     """Algorithms × environments × seeds, with optional hyper-parameter grids."""
 
-    algos: tuple[str, ...] = tuple(sorted(ALGORITHMS))
-    """Algorithm names (``edocs_jax.ALGORITHMS``)."""
-    envs: tuple[str, ...] = ("point_maze",)
-    """Environment names (``edocs_jax.envs.names()``)."""
+    algos: Annotated[
+        tuple[str, ...], tyro.conf.arg(help=f"Algorithm names, any of: {', '.join(sorted(ALGORITHMS))}.")
+    ] = tuple(sorted(ALGORITHMS))
+    envs: Annotated[tuple[str, ...], tyro.conf.arg(help=f"Environment names, any of: {', '.join(envs.names())}.")] = (
+        "point_maze",
+    )
     seeds: tuple[int, ...] = PAPER_SEEDS
     """Seeds of every run (the paper's: 2016-2021)."""
     preset: Literal["default", "paper"] = "default"
-    """"paper": each env's settings of Tables 3-4 (``Config.paper``); "default": ``Config``'s."""
+    """"paper": each env's settings of Tables 3-4 (Config.paper); "default": Config's defaults."""
     num_generations: int | None = None
     """T, ES generations of the whole run, all reproduced policies together (the paper:
-    3000, ``Config.num_generations``); None: the preset's."""
+    3000, Config.num_generations); None: the preset's."""
     grid_generations_per_iteration: tuple[int, ...] = ()
     """T' values to sweep (Table 8); empty: the preset's only."""
     grid_num_selected: tuple[int, ...] = ()
-    """K values to sweep; empty: the preset's only. ``k_budget`` says what they share."""
+    """K values to sweep; empty: the preset's only. --k-budget says what they share."""
     k_budget: Literal["env_steps", "iterations"] = "env_steps"
     """What every run spends alike: "env_steps" (Table 9, "the same number of interactions
     with the environment": T generations in all, whatever K) or "iterations" (Figure 6:
-    T generations per policy slot, so K·T in all, ``Config.budget_per = "slot"``). The
+    T generations per policy slot, so K·T in all, Config.budget_per = "slot"). The
     table names the one used."""
     grid_archive_size: tuple[int, ...] = ()
     """l values to sweep (Figure 7); empty: the preset's only."""
@@ -108,7 +111,7 @@ class Sweep:
     force: bool = False
     """Rerun runs whose results already exist."""
     checkpoint_every: int | None = None
-    """Checkpoint each run every N iterations under ``results_dir/checkpoints/`` and continue a
+    """Checkpoint each run every N iterations under <results-dir>/checkpoints/ and continue a
     run that was killed from its last checkpoint when the sweep is started again; None: no
     checkpoints (each run is one compiled chunk)."""
 
@@ -381,14 +384,20 @@ def curves(records: list[dict[str, Any]], env: str, path: Path) -> None:
     plt.close(fig)
 
 
+def check_names(sweep: Sweep) -> None:
+    """One line, naming the valid names, for an unknown ``--algos`` or ``--envs`` name."""
+    for name in sweep.algos:
+        if name not in ALGORITHMS:
+            raise SystemExit(f"--algos: unknown algorithm {name!r}; known: {', '.join(sorted(ALGORITHMS))}")
+    for name in sweep.envs:
+        if name not in envs.names():
+            raise SystemExit(f"--envs: unknown env {name!r}; known: {', '.join(envs.names())}")
+
+
 def main(sweep: Sweep) -> Path:
     if sweep.quick:
         sweep = quick_sweep(sweep)
-    for name in sweep.algos:
-        if name not in ALGORITHMS:
-            raise SystemExit(f"unknown algorithm {name!r}; known: {', '.join(sorted(ALGORITHMS))}")
-    for name in sweep.envs:
-        envs.check_name(name)
+    check_names(sweep)
     if not sweep.seeds:
         raise SystemExit("--seeds needs at least one seed")
     runs = runs_of(sweep)
@@ -404,6 +413,4 @@ def main(sweep: Sweep) -> Path:
 
 
 if __name__ == "__main__":
-    import tyro  # the command line only: experiments/paper.py imports this module on hosts without tyro
-
     main(tyro.cli(Sweep))

@@ -44,7 +44,7 @@ def test_help_lists_the_valid_names_in_plain_text(capsys):
     assert "--behavior {None,final_state,action}" in text
     assert "--compare {auto,none," in text
     assert "STR " not in text.split("--env")[1][:20]
-    assert "``" not in text and "\n- " not in text  # no reST markup or broken bullets
+    assert "`" not in text and ":data:" not in text and "\n- " not in text  # no reST markup or broken bullets
 
 
 def test_a_users_mistake_is_a_one_line_error_in_the_command_lines_words(capsys, tmp_path, monkeypatch):

@@ -125,3 +125,11 @@ def test_runs_made_at_once_equal_runs_made_one_after_the_other(tmp_path):
         assert a["metrics"] == b["metrics"] and a["archive"] == b["archive"], entry.key
     with pytest.raises(ValueError, match="concurrent = 0 is invalid"):
         paper.run(3600, seeds=SEEDS, root=tmp_path / "none", plan=PLAN, overrides=TINY, concurrent=0)
+
+
+@pytest.mark.parametrize("script", ["paper", "paper_report"])
+def test_help_is_plain_words(script, capsys):
+    with pytest.raises(SystemExit):
+        {"paper": paper, "paper_report": paper_report}[script].main(["--help"])
+    text = capsys.readouterr().out
+    assert "usage: python experiments/" in text and "`" not in text and ":func:" not in text

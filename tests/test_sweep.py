@@ -141,3 +141,32 @@ def test_a_killed_run_continues_from_its_checkpoint_with_the_same_result(tmp_pat
     again = sweep.run_one(s, run)
     assert "not resumed, starting afresh" in capsys.readouterr().out
     assert "warm_up_s" in again["timings"] and again["metrics"] == reference["metrics"]
+
+
+def unboxed(text: str) -> str:
+    """Help text without tyro's box drawing and line wrapping."""
+    return " ".join(line.strip("│╭╮╰╯─ ") for line in text.splitlines())
+
+
+def test_help_is_plain_words_naming_the_valid_names(capsys):
+    import tyro
+
+    from edocs_jax import envs
+
+    with pytest.raises(SystemExit):
+        tyro.cli(sweep.Sweep, args=["--help"])
+    text = unboxed(capsys.readouterr().out)
+    assert "`" not in text and ":data:" not in text and ":func:" not in text
+    assert "Algorithm names, any of: " + ", ".join(sorted(ALGORITHMS)) + "." in text
+    assert "Environment names, any of: " + ", ".join(envs.names()) + "." in text
+
+
+@pytest.mark.parametrize("flag, value, message", [
+    ("envs", "pointmaze", "--envs: unknown env 'pointmaze'; known: ant, ant_bwd"),
+    ("algos", "edo_cs", "--algos: unknown algorithm 'edo_cs'; known: cvt_es, dvd_es"),
+])
+def test_an_unknown_name_is_one_line_naming_the_valid_ones(flag, value, message, tmp_path):
+    with pytest.raises(SystemExit) as exit_:
+        sweep.main(sweep.Sweep(**{flag: (value,)}, results_dir=tmp_path))
+    assert str(exit_.value).startswith(message) and "\n" not in str(exit_.value)
+    assert not any(tmp_path.iterdir())  # refused before anything is written
