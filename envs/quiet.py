@@ -1,15 +1,22 @@
-"""Keeps two import-time messages of the physics libraries off the user's screen.
+"""Keeps the physics libraries' noise off the user's screen and out of the working folder.
 
 - MuJoCo's ``mujoco.mjx.warp`` prints "Failed to import warp: ..." and "Failed to import
-  mujoco_warp: ..." on stdout whenever ``mujoco.mjx`` is imported without warp-lang
-  installed, which happens on every Brax import, the point maze's included. The lines
+  mujoco_warp: ..." on stdout whenever ``mujoco.mjx`` is imported without a working
+  warp-lang, which happens on every Brax import, the point maze's included. The lines
   matter only to MuJoCo's Warp implementation; :func:`show_warp_import_messages` decides
   whether they are shown, and what was held back stays readable through
   :func:`held_warp_messages` (for a backend that needs Warp, to say why it cannot run).
-- Brax's ``mjcf.load`` warns that Brax's pipelines "are not actively being maintained";
-  :func:`brax_loading` silences that one warning around our own loads.
+  They are held back from any module of ``mujoco.mjx`` that prints them, so that a user who
+  imports ``edocs_jax`` first and then Brax or MJX for an env of their own sees none either.
+- MuJoCo's C library appends each of its warnings to ``MUJOCO_LOG.TXT`` in the working
+  folder (and prints it) unless a handler is set: when ``mujoco`` is imported, its warnings
+  become Python warnings of :class:`MujocoWarning` instead (:func:`route_mujoco_warnings`),
+  which can be filtered and which write no file.
+- Brax's ``mjcf.load`` warns that Brax's pipelines "are not actively being maintained", and
+  Brax's own HalfCheetah asset uses a compiler attribute that MuJoCo calls deprecated;
+  :func:`brax_loading` silences those two warnings around our own loads.
 
-Both act on those messages only; anything else the libraries print or warn passes through.
+Each acts on those messages only; anything else the libraries print or warn passes through.
 """
 
 from __future__ import annotations
@@ -24,7 +31,7 @@ import warnings
 from collections.abc import Iterator
 from typing import Any
 
-WARP_MODULE = "mujoco.mjx.warp"
+MJX_PACKAGE = "mujoco.mjx"  # its modules may print the Warp lines (mujoco.mjx.warp does today)
 WARP_MESSAGES = ("Failed to import warp:", "Failed to import mujoco_warp:")
 WARP_ENV_VAR = "EDOCS_MJX_WARP"
 """Set to 1 to see MuJoCo's Warp import messages (the MJX-Warp backend sets it)."""
@@ -53,53 +60,84 @@ def held_warp_messages() -> str:
     return "".join(_held)
 
 
-class _QuietLoader(importlib.abc.Loader):
-    """Runs the wrapped loader with stdout captured; re-prints every line but Warp's."""
+class MujocoWarning(UserWarning):
+    """A warning of MuJoCo's C library (a model's compiler, a simulation's instability)."""
 
-    def __init__(self, loader: importlib.abc.Loader):
-        self.loader = loader
+
+def _warn(message: str) -> None:
+    warnings.warn(f"MuJoCo: {message.strip()}", MujocoWarning, stacklevel=2)
+
+
+def route_mujoco_warnings(mujoco: Any) -> None:
+    """MuJoCo's warnings as Python warnings, instead of lines on stdout and in
+    ``MUJOCO_LOG.TXT`` of the working folder; a handler set before is kept."""
+    if mujoco.get_mju_user_warning() is None:
+        mujoco.set_mju_user_warning(_warn)
+
+
+class _QuietLoader(importlib.abc.Loader):
+    """Runs the wrapped loader; with ``hold_warp``, stdout is captured and every line but
+    Warp's re-printed; ``after`` is called with the module once it has run."""
+
+    def __init__(self, loader: importlib.abc.Loader, hold_warp: bool, after: Any = None):
+        self.loader, self.hold_warp, self.after = loader, hold_warp, after
 
     def create_module(self, spec: importlib.machinery.ModuleSpec) -> Any:
         return self.loader.create_module(spec)
 
     def exec_module(self, module: Any) -> None:
-        captured = io.StringIO()
-        try:
-            with contextlib.redirect_stdout(captured):
-                self.loader.exec_module(module)
-        finally:
-            for line in captured.getvalue().splitlines(keepends=True):
-                if line.startswith(WARP_MESSAGES):
-                    _held.append(line)
-                else:
-                    sys.stdout.write(line)
+        if not self.hold_warp:
+            self.loader.exec_module(module)
+        else:
+            captured = io.StringIO()
+            try:
+                with contextlib.redirect_stdout(captured):
+                    self.loader.exec_module(module)
+            finally:
+                for line in captured.getvalue().splitlines(keepends=True):
+                    if line.startswith(WARP_MESSAGES):
+                        _held.append(line)
+                    else:
+                        sys.stdout.write(line)
+        if self.after is not None:
+            self.after(module)
 
 
 class _QuietWarpFinder(importlib.abc.MetaPathFinder):
-    """Finds ``mujoco.mjx.warp`` as usual and wraps its loader in :class:`_QuietLoader`."""
+    """Finds ``mujoco`` and the modules of ``mujoco.mjx`` as usual and wraps their loaders
+    in :class:`_QuietLoader`."""
 
     def find_spec(self, name: str, path: Any, target: Any = None) -> importlib.machinery.ModuleSpec | None:
-        if name != WARP_MODULE or show_warp_import_messages():
+        in_mjx = name == MJX_PACKAGE or name.startswith(MJX_PACKAGE + ".")
+        hold_warp = in_mjx and not show_warp_import_messages()
+        if name != "mujoco" and not hold_warp:
             return None
         spec = importlib.machinery.PathFinder.find_spec(name, path)
         if spec is not None and spec.loader is not None:
-            spec.loader = _QuietLoader(spec.loader)
+            after = route_mujoco_warnings if name == "mujoco" else None
+            spec.loader = _QuietLoader(spec.loader, hold_warp, after)
         return spec
 
 
 def install() -> None:
-    """Holds back MuJoCo's Warp import messages from now on (idempotent, no import done).
+    """Holds back MuJoCo's Warp import messages and routes its warnings from now on
+    (idempotent, no import done).
 
-    Acts when ``mujoco.mjx.warp`` is first imported, so it must run before anything imports
-    Brax or ``mujoco.mjx``: ``envs/__init__.py`` calls it first.
+    Acts when ``mujoco`` and ``mujoco.mjx`` are first imported, so it must run before anything
+    imports Brax or MuJoCo: ``envs/__init__.py`` calls it first. Where ``mujoco`` was imported
+    already, its warnings are routed at once.
     """
     if not any(isinstance(finder, _QuietWarpFinder) for finder in sys.meta_path):
         sys.meta_path.insert(0, _QuietWarpFinder())
+    if "mujoco" in sys.modules:
+        route_mujoco_warnings(sys.modules["mujoco"])
 
 
 @contextlib.contextmanager
 def brax_loading() -> Iterator[None]:
-    """Silences Brax's "not actively being maintained" warning of ``mjcf.load`` (only that one)."""
+    """Silences Brax's "not actively being maintained" warning of ``mjcf.load``, and MuJoCo's
+    deprecation of the ``settotalmass`` attribute of Brax's own assets (only those two)."""
     with warnings.catch_warnings():
         warnings.filterwarnings("ignore", message=r"Brax System, piplines and environments are not actively")
+        warnings.filterwarnings("ignore", message=r"MuJoCo: compiler attribute 'settotalmass' is deprecated")
         yield

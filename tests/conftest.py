@@ -17,6 +17,8 @@ Subprocesses started by tests inherit both through the environment.
 import os
 from pathlib import Path
 
+import pytest
+
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ["XLA_FLAGS"] = " ".join(
     [os.environ.get("XLA_FLAGS", ""), "--xla_backend_optimization_level=1"]
@@ -29,3 +31,23 @@ if _cache:
     os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
 from edocs_jax import envs  # noqa: E402, F401 - first, so that MuJoCo's Warp import lines stay quiet in tests too
+
+ROOT = Path(__file__).resolve().parents[1]
+WRITABLE = {".pytest_cache", ".hypothesis", "__pycache__"}  # caches git ignores
+
+
+def _root_files() -> dict[str, int]:
+    """The root's entries; a file's modification time (a folder's changes with its caches)."""
+    return {p.name: p.stat().st_mtime_ns if p.is_file() else 0 for p in ROOT.iterdir() if p.name not in WRITABLE}
+
+
+@pytest.fixture(scope="session", autouse=True)
+def nothing_is_written_into_the_repository():
+    """Tests write only into temporary folders: no file of the repository's root is made or
+    changed by a test session (MuJoCo, for one, appends its warnings to MUJOCO_LOG.TXT in the
+    working folder unless edocs_jax.envs.quiet routes them)."""
+    before = _root_files()
+    yield
+    after = _root_files()
+    written = sorted(name for name, mtime in after.items() if before.get(name) != mtime)
+    assert not written, f"the tests wrote {written} into {ROOT}"

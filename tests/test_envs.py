@@ -10,6 +10,10 @@ and the replays are marked ``slow`` (``pytest -m slow``).
 from __future__ import annotations
 
 import functools
+import os
+import subprocess
+import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -21,6 +25,8 @@ from edocs_jax.envs.base import BEHAVIORS
 from edocs_jax.policy import ObsStats, make_policy
 from edocs_jax.presets import PAPER_TASKS, paper_settings, tasks
 from edocs_jax.rollout import action_descriptors, run_episodes
+
+ROOT = Path(__file__).resolve().parents[1]
 
 PAPER_ENVS = (
     "antwall",
@@ -365,3 +371,40 @@ def test_save_replays(tmp_path):
     paths = save_replays(result, env, k=2, directory=tmp_path)
     assert [p.name for p in paths] == ["antwall_rank0_slot1.html", "antwall_rank1_slot2.html"]
     assert all(p.stat().st_size > 1000 and "<html" in p.read_text().lower() for p in paths)
+
+
+QUIET_SCRIPT = """
+import edocs_jax
+import brax.envs  # a user writing an env of their own, after importing edocs_jax
+import mujoco
+from mujoco import mjx
+edocs_jax.envs.make("halfcheetah_fwdbwd")  # Brax's asset: a deprecated compiler attribute
+# The user's own model, with a MuJoCo warning of its own: a Python warning, no log file.
+mujoco.MjModel.from_xml_string('<mujoco><compiler settotalmass="3"/><worldbody><body><freejoint/>'
+                               '<geom size=".1"/></body></worldbody></mujoco>')
+"""
+
+
+@pytest.fixture(scope="module")
+def quiet_run(tmp_path_factory):
+    """The script above, in a fresh process in an empty working folder."""
+    cwd = tmp_path_factory.mktemp("cwd")
+    environment = {**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(ROOT)}
+    environment.pop(envs.quiet.WARP_ENV_VAR, None)
+    done = subprocess.run([sys.executable, "-c", QUIET_SCRIPT], capture_output=True, text=True, env=environment,
+                          cwd=cwd)
+    assert done.returncode == 0, done.stderr
+    return done, cwd
+
+
+def test_importing_edocs_jax_first_keeps_mujocos_warp_lines_quiet_for_brax_and_mjx(quiet_run):
+    done, _ = quiet_run
+    assert "Failed to import" not in done.stdout + done.stderr
+
+
+def test_mujoco_warnings_are_python_warnings_and_no_log_file_is_written(quiet_run):
+    done, cwd = quiet_run
+    assert list(cwd.iterdir()) == []  # no MUJOCO_LOG.TXT in the working folder
+    assert "WARNING" not in done.stdout
+    # Brax's own asset's deprecation is silenced; the user's model's warning is shown, once.
+    assert done.stderr.count("MujocoWarning: MuJoCo: compiler attribute 'settotalmass' is deprecated") == 1
