@@ -237,15 +237,47 @@ def parse(argv: list[str] | None) -> tuple[Main, Config]:
 
 def config_hash(config: Config) -> str:
     """Six hex digits of the config's fields that change results (not logging, checkpoints, devices)."""
+    return hashlib.sha256(json.dumps(result_fields(config), sort_keys=True).encode()).hexdigest()[:6]
+
+
+def result_fields(config: Config) -> dict[str, Any]:
+    """The config's fields that change results (not logging, checkpoints, devices), as JSON values."""
     from edocs_jax.checkpoint import RESUMABLE_FIELDS
     from edocs_jax.report import to_jsonable
 
-    fields = {
+    return {
         f.name: to_jsonable(getattr(config, f.name))
         for f in dataclasses.fields(config)
         if f.name not in RESUMABLE_FIELDS
     }
-    return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()[:6]
+
+
+def config_differences(stored: dict[str, Any], config: Config) -> list[str]:
+    """``field: old in the folder, new now`` for each field that changes results and differs
+    between a finished run's stored config (its ``archive.json``) and ``config``."""
+    return [
+        f"{name}: {stored.get(name, 'unset')!r} in the folder, {value!r} now"
+        for name, value in result_fields(config).items()
+        if stored.get(name, "unset") != value
+    ]
+
+
+def finished_run_message(folder: Path, config: Config) -> str:
+    """Why a folder holding a finished run is not written again: the same run, or what differs."""
+    try:
+        stored = json.loads((folder / "archive.json").read_text())["config"]
+    except (OSError, ValueError, KeyError, TypeError):
+        stored = None
+    options = "pass --overwrite to replace them, or --name NAME to write another folder"
+    if stored is None:
+        return f"{folder}/ already holds the finished results of a run whose config is not recorded: {options}"
+    differences = config_differences(stored, config)
+    if differences:
+        return f"{folder}/ already holds the finished results of another config ({'; '.join(differences)}): {options}"
+    return (
+        f"{folder}/ already holds the finished results of this run (the same config and seed give the same "
+        "result): pass --overwrite to run it again, or --name NAME to write another folder"
+    )
 
 
 def run_folder(results_dir: Path, config: Config, name: str | None = None) -> Path:
@@ -356,10 +388,7 @@ def run_one(
         if not checkpoints:  # the comparison: the same config and seed give the same result, so it stands
             return out, report.final_metrics(out), {}
         if not args.overwrite:
-            raise UsageError(
-                f"{out}/ already holds the finished results of this run (the same config and seed give the same "
-                "result): pass --overwrite to run it again, or --name NAME to write another folder"
-            )
+            raise UsageError(finished_run_message(out, resolved))
         clear_results(out, default_checkpoints)
     check_checkpoints(config, resume)
     print(budget_line(resolved), flush=True)

@@ -150,3 +150,27 @@ def test_a_physics_task_on_the_cpu_says_how_to_get_the_gpu_wheels():
     assert cli.cpu_note("antwall", "gpu") is None
     assert cli.cpu_note("point_maze", "cpu") is None  # the point masses are meant for the CPU
     assert all(cli.cpu_note(name, "cpu") for name in envs.PHYSICS_TASKS)
+
+
+def test_a_named_folder_holding_another_configs_finished_run_says_what_differs(tmp_path, capsys):
+    import dataclasses
+
+    from edocs_jax.report import to_jsonable
+    from edocs_jax.train import resolve
+
+    argv = ["--results-dir", str(tmp_path), "--name", "same", *TINY_FLAGS]
+    config = cli.parse(argv)[1]
+    stored = to_jsonable(dataclasses.asdict(resolve(config, envs.make(config.env))))
+    folder = tmp_path / "same"
+    folder.mkdir()
+    (folder / "metrics.json").write_text("{}")  # a finished run (written last)
+    (folder / "archive.json").write_text(json.dumps({"config": stored}))
+    message = error_of(argv, capsys)
+    assert "holds the finished results of this run (the same config and seed give the same result)" in message
+    (folder / "archive.json").write_text(json.dumps({"config": {**stored, "num_pairs": 50, "seed": 3, "sigma": 0.5}}))
+    message = error_of([*argv, "--log-every", "1"], capsys)  # logging changes no result: not named
+    assert "the finished results of another config (" in message and "same result" not in message
+    assert ("another config (seed: 3 in the folder, 0 now; num_pairs: 50 in the folder, 8 now; "
+            "sigma: 0.5 in the folder, 0.05 now)") in message
+    assert "log_every" not in message and "--overwrite" in message
+    assert sorted(p.name for p in folder.iterdir()) == ["archive.json", "metrics.json"]  # nothing run, nothing written
