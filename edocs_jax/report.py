@@ -148,10 +148,15 @@ def _png(fig) -> bytes:
 
 
 def plot_archive(archive: Any, env: Any, title: str = "archive") -> bytes:
+    """:func:`archive_figure` as PNG bytes."""
+    return _png(archive_figure(archive, env, title))
+
+
+def archive_figure(archive: Any, env: Any, title: str = "archive") -> Any:
     """The archive's behaviours over the task (as the paper's Figure 4), coloured by reward.
 
     Only the first two descriptor dimensions are drawn; the env's ``draw(ax)`` (walls,
-    goal), when it has one, goes underneath.
+    goal), when it has one, goes underneath; the legend goes below the axes, off the points.
     """
     plt = _figure()
     fig, ax = plt.subplots(figsize=(5, 5))
@@ -169,12 +174,15 @@ def plot_archive(archive: Any, env: Any, title: str = "archive") -> bytes:
         )
     # Every labelled thing (the env's walls, goal, start; the best policy) gets an entry, so
     # that the goal's marker is not read against the colour scale of rewards.
-    if ax.get_legend_handles_labels()[0]:
-        ax.legend(loc="lower left", fontsize="small", framealpha=0.85)
     ax.set_xlabel("behaviour 1 (final x)")
     ax.set_ylabel("behaviour 2 (final y)")
     ax.set_title(f"{title}: {len(rewards)} policies in the archive")
-    return _png(fig)
+    # Below the axes and their x label, where no point can be: inside, it covered some.
+    handles = ax.get_legend_handles_labels()[0]
+    if handles:
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=min(len(handles), 4), fontsize="small",
+                  frameon=False)
+    return fig
 
 
 def plot_curve(metrics: dict[str, np.ndarray], title: str = "learning curve") -> bytes:

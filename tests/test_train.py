@@ -189,6 +189,31 @@ def test_the_archive_plot_names_what_the_env_draws():
         plt.close(fig)
 
 
+def test_the_archive_plots_legend_lies_off_the_points_and_the_axes():
+    import types
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from edocs_jax import report
+
+    # Points in every corner of the maze, where a legend inside the axes would cover some.
+    corners = np.array([[x, y] for x in (-0.95, 0.0, 0.95) for y in (-0.95, 0.0, 0.95)], np.float32)
+    archive = types.SimpleNamespace(valid=np.ones(9, bool), descriptors=corners, rewards=np.arange(9.0))
+    fig = report.archive_figure(archive, envs.make("point_maze"))
+    fig.canvas.draw()
+    ax = fig.axes[0]
+    legend = ax.get_legend()
+    assert [t.get_text() for t in legend.get_texts()] == ["wall", "goal", "start", "best policy"]
+    box = legend.get_window_extent()
+    assert not box.overlaps(ax.get_window_extent()) and not box.overlaps(ax.xaxis.label.get_window_extent())
+    png = report.plot_archive(archive, envs.make("point_maze"))
+    assert png.startswith(b"\x89PNG")
+    plt.close("all")
+
+
 class NoDescriptor:
     """Breaks the contract: State.info has no descriptor."""
 
