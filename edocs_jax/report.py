@@ -172,12 +172,12 @@ def archive_figure(archive: Any, env: Any, title: str = "archive") -> Any:
         ax.scatter(
             *descriptors[best, :2], marker="*", s=250, c="red", edgecolors="k", zorder=4, label="best policy"
         )
-    # Every labelled thing (the env's walls, goal, start; the best policy) gets an entry, so
-    # that the goal's marker is not read against the colour scale of rewards.
     ax.set_xlabel("behaviour 1 (final x)")
     ax.set_ylabel("behaviour 2 (final y)")
     ax.set_title(f"{title}: {len(rewards)} policies in the archive")
-    # Below the axes and their x label, where no point can be: inside, it covered some.
+    # Every labelled thing (the env's walls, goal, start; the best policy) gets an entry, so
+    # that the goal's marker is not read against the colour scale of rewards; below the axes
+    # and their x label, where no point can be (inside, it covered some).
     handles = ax.get_legend_handles_labels()[0]
     if handles:
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=min(len(handles), 4), fontsize="small",
