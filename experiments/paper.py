@@ -38,9 +38,7 @@ import argparse
 import base64
 import concurrent.futures as concurrent_lib
 import dataclasses
-import json
 import os
-import platform
 import shutil
 import sys
 import tarfile
@@ -53,11 +51,20 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from edocs_jax.__main__ import strip_markup  # noqa: E402
 from edocs_jax.checkpoint import CheckpointError  # noqa: E402
 from edocs_jax.config import Config  # noqa: E402
 from edocs_jax.presets import tasks  # noqa: E402
 from edocs_jax.selection import ALGORITHMS, num_iterations  # noqa: E402
-from experiments.sweep import PAPER_SEEDS, comparable, parse_overrides, scalar_metrics  # noqa: E402
+from experiments.common import (  # noqa: E402
+    PAPER_SEEDS,
+    comparable,
+    package_versions,
+    parse_overrides,
+    read_json,
+    scalar_metrics,
+    write_json,
+)
 
 ROOT = Path(__file__).resolve().parents[1] / "results" / "paper"
 PARTIAL = "partial.tgz"  # the partial runs' checkpoints, committed between sessions
@@ -131,20 +138,6 @@ def result_path(entry: Entry, root: Path = ROOT) -> Path:
 
 def checkpoint_dir(entry: Entry, root: Path = ROOT) -> Path:
     return root / "checkpoints" / entry.env / entry.label
-
-
-def read_json(path: Path, default: Any = None) -> Any:
-    return json.loads(path.read_text()) if path.exists() else default
-
-
-def write_json(path: Path, data: Any) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(data, allow_nan=True))
-    os.replace(tmp, path)
-
-
-# -- status ------------------------------------------------------------------------------
 
 
 def progress_path(entry: Entry, root: Path = ROOT) -> Path:
@@ -376,18 +369,6 @@ def device_name() -> str:
     return f"{device.platform}: {device.device_kind}"
 
 
-def versions() -> dict[str, str]:
-    from importlib.metadata import PackageNotFoundError, version
-
-    out = {"python": platform.python_version()}
-    for name in ("jax", "jaxlib", "brax", "mujoco", "mujoco-mjx", "warp-lang"):
-        try:
-            out[name] = version(name)
-        except PackageNotFoundError:
-            pass
-    return out
-
-
 def best_policies(result: Any) -> list[dict[str, Any]]:
     """Each seed's best archived policy: parameters and observation statistics (float32, base64)."""
     out = []
@@ -436,7 +417,7 @@ def record(entry: Entry, config: Config, result: Any, known: dict[str, Any], sna
         },
         "config": comparable(config),
         "device": known["device"],
-        "versions": versions(),
+        "versions": package_versions(),
         "gpu_s": known["gpu_s"],
         "calls": known["calls"],
         "call_log": known.get("call_log", []),  # per call: wall time, share in chunks, timings
@@ -455,9 +436,11 @@ def record(entry: Entry, config: Config, result: Any, known: dict[str, Any], sna
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python experiments/paper.py", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python experiments/paper.py", description=strip_markup(__doc__.splitlines()[0])
+    )
     parser.add_argument("command", choices=("status", "run", "pack"))
-    parser.add_argument("--budget-s", type=float, default=540.0, help="wall-clock seconds for `run` (default 540)")
+    parser.add_argument("--budget-s", type=float, default=540.0, help="wall-clock seconds for run (default 540)")
     parser.add_argument("--only", nargs="*", default=(), help="envs, run labels, env/label keys or figures to keep")
     parser.add_argument("--seeds", type=int, nargs="*", default=PAPER_SEEDS, help="seeds (default: 2016-2021)")
     parser.add_argument("--concurrent", type=int, default=1,

@@ -3,8 +3,10 @@
 An :class:`Algorithm` is a NamedTuple of small pure functions, in the manner of optax's
 ``GradientTransformation``:
 
-- ``num_parents(config)``: how many policies it reproduces per iteration (static);
-- ``init(ctx, state, warm, key)``: its own state, from the warm-up's evaluated policies;
+- ``num_parents(config)``: how many policies it reproduces per iteration (static; by
+  default K, :func:`num_selected`);
+- ``init(ctx, state, warm, key)``: its own state, from the warm-up's evaluated policies
+  (by default none, :func:`no_state`);
 - ``select(ctx, state, key) -> Selection``: the parents, their optimiser states and λ;
 - ``update(ctx, state, selection, offspring) -> LoopState``: archive, bandit, population;
 - ``diversity``: the Div of the reproduction objective, or None for Eq. (1)'s novelty
@@ -16,13 +18,15 @@ An :class:`Algorithm` is a NamedTuple of small pure functions, in the manner of 
   enter the archive, or None for §3.1's rule (``edocs_jax.loop.insert_archive``). Grid
   algorithms (CVT-ES, ME-ES) keep their grid in the archive's slots and insert by cell.
 
-Its ``ablations`` (the config fields of the paper's ablations, Appendix A.2, that it
-honours: ``"fixed_lambda"``, ``"clustering"``) are listed by name in
-``edocs_jax.config.ALGORITHM_ABLATIONS``, which ``Config`` checks at construction: it
-rejects an unknown algorithm, and an ablation set for an algorithm that would ignore it.
+Its ``name`` and its ``ablations`` (the config fields of the paper's ablations, Appendix
+A.2, that it honours: ``"fixed_lambda"``, ``"clustering"``) are listed in
+``edocs_jax.config.ALGORITHM_ABLATIONS``, the one list of the valid names, which ``Config``
+checks at construction: it rejects an unknown algorithm, and an ablation set for an
+algorithm that would ignore it.
 
-The loop (``edocs_jax.loop``) is the same for every algorithm; registering a new one is a
-new entry in ``edocs_jax.selection.ALGORITHMS`` and in ``ALGORITHM_ABLATIONS``.
+The loop (``edocs_jax.loop``) is the same for every algorithm; registering a new one is its
+name in ``ALGORITHM_ABLATIONS`` and its ``Algorithm`` in ``edocs_jax.selection.IMPLEMENTATIONS``;
+``edocs_jax.selection.ALGORITHMS`` is built from the two, and says at import if they disagree.
 """
 
 from __future__ import annotations
@@ -33,12 +37,27 @@ from typing import Any, NamedTuple
 from edocs_jax.config import ALGORITHM_ABLATIONS
 
 
+def num_selected(config: Any) -> int:
+    """The default ``num_parents``: K (``Config.num_selected``) policies an iteration."""
+    return config.num_selected
+
+
+def one_parent(config: Any) -> int:
+    """``num_parents`` of the (1, 1) algorithms (Vanilla ES, NSR-ES)."""
+    return 1
+
+
+def no_state(ctx: Any, state: Any, warm: Any, key: Any) -> None:
+    """The default ``init``: an algorithm that keeps nothing beside the loop's archive and bandit."""
+    return None
+
+
 class Algorithm(NamedTuple):
     name: str
-    num_parents: Callable[[Any], int]
-    init: Callable[..., Any]
     select: Callable[..., Any]
     update: Callable[..., Any]
+    num_parents: Callable[[Any], int] = num_selected
+    init: Callable[..., Any] = no_state
     diversity: Callable[..., Any] | None = None
     insert: Callable[..., Any] | None = None
     scale_gradients: Callable[..., Any] | None = None
@@ -46,7 +65,7 @@ class Algorithm(NamedTuple):
     @property
     def ablations(self) -> tuple[str, ...]:
         """The ablation fields of Config that this algorithm honours."""
-        return ALGORITHM_ABLATIONS.get(self.name, ())
+        return ALGORITHM_ABLATIONS[self.name]
 
 
 def num_iterations(algorithm: Algorithm, config: Any) -> int:
