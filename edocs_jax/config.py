@@ -151,7 +151,10 @@ class Config:
     fixed_lambda: float | None = None
     """Table 5's ablation: every selected policy uses this λ in [0, 1] instead of the
     bandit's draw; None: the bandit. Only for algorithms whose λ comes from a bandit (EDO-CS's
-    UCB, EDO-DOS's, DvD-ES's Thompson sampling)."""
+    UCB, EDO-DOS's, DvD-ES's Thompson sampling). It is data, not structure: the run's bandit
+    gets as many arms as ``lambda_arms``, each equal to this λ (:func:`bandit_arms`), so that
+    whatever it draws is this λ, and runs that differ only here are one compiled program
+    (``edocs_jax.multi.train_variants``)."""
 
     # -- the physics --
     backend: str | None = None
@@ -362,6 +365,15 @@ def validate(config: Config) -> None:
     )
     _validate_ablations(config)
     _validate_running(config)
+
+
+def bandit_arms(config: Config) -> tuple[float, ...]:
+    """The values of λ the run's bandit draws from (§3.4): ``lambda_arms``, or with
+    ``fixed_lambda`` as many arms all equal to it (Table 5's ablation as data: the bandit,
+    its draws and the program are the same as the bandit run's, and every draw is that λ)."""
+    if config.fixed_lambda is None:
+        return tuple(float(x) for x in config.lambda_arms)
+    return (float(config.fixed_lambda),) * len(config.lambda_arms)
 
 
 def _validate_ablations(config: Config) -> None:

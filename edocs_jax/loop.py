@@ -26,6 +26,7 @@ import optax
 
 from edocs_jax import archive as archive_lib
 from edocs_jax import bandit as bandit_lib
+from edocs_jax import config as config_lib
 from edocs_jax import es
 from edocs_jax import sharding as sharding_lib
 from edocs_jax.config import Config
@@ -293,7 +294,7 @@ def insert_archive(ctx: Context, state: LoopState, policies: Offspring) -> LoopS
     return state.replace(archive=archive)
 
 
-def warm_up(ctx: Context, algorithm: Any, key: jax.Array) -> LoopState:
+def warm_up(ctx: Context, algorithm: Any, key: jax.Array, arms: jax.Array | None = None) -> LoopState:
     """Algorithm 1, lines 1-5: l random policies, evaluated and added to an empty archive
     one by one; the bandit, the observation statistics, the action characterization's
     states and the algorithm's own state are set up here too.
@@ -307,8 +308,13 @@ def warm_up(ctx: Context, algorithm: Any, key: jax.Array) -> LoopState:
     policies behave alike). The algorithms' own states (the populations of Vanilla ES,
     NSR-ES and DvD-ES, the novelty logs) take the warm-up's policies as evaluated, before
     that insertion.
+
+    ``arms``: the bandit's values of λ, by default ``config.bandit_arms(ctx.config)``; an
+    argument so that runs differing only in them (Table 5's fixed λ against the bandit) are
+    one program vmapped over them (``edocs_jax.multi.train_variants``).
     """
     config = ctx.config
+    arms = jnp.asarray(config_lib.bandit_arms(config) if arms is None else arms, jnp.float32)
     l = config.archive_size
     init_key, eval_key, states_key, algo_key, key = jax.random.split(key, 5)
     params = jax.vmap(ctx.policy.init_flat)(jax.random.split(init_key, l))
@@ -316,7 +322,7 @@ def warm_up(ctx: Context, algorithm: Any, key: jax.Array) -> LoopState:
     placeholder_states = jnp.zeros((config.behavior_states, ctx.obs_size))
     state = LoopState(
         archive=archive_lib.init(l, ctx.policy.num_params, ctx.descriptor_size, len(ctx.spec.eval_metrics)),
-        bandit=bandit_lib.init(jnp.asarray(config.lambda_arms)),
+        bandit=bandit_lib.init(arms),
         obs_stats=stats,
         behavior_states=placeholder_states,
         algo=None,

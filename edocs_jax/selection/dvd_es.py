@@ -23,7 +23,9 @@ A (K, K) algorithm with no archive for selection:
   mean reward of the previous ``FEEDBACK_LOOKBACK`` iterations (0.5 on a tie, 0 otherwise),
   and the posteriors count the last ``FEEDBACK_WINDOW`` feedbacks. (The public code's
   pandas windows leave out the iteration just before the arm's; we include it.)
-  ``Config.fixed_lambda`` fixes λ instead, as the original's ``--w_nov`` option does.
+  ``Config.fixed_lambda`` fixes λ instead, as the original's ``--w_nov`` option does: every
+  arm is then that λ (``edocs_jax.config.bandit_arms``), so the draws are the same and λ is
+  data, not another program.
 
 - gradient normalisation: as the original does before its Adam step, the K agents' ES
   gradients, concatenated into one (K·P) vector g, are divided by ‖g‖ / P (P: parameters
@@ -140,7 +142,9 @@ def init(ctx: Context, state: LoopState, warm: Offspring, key: jax.Array) -> DvD
     population = common.population_from(ctx, warm, ctx.config.num_selected)
     initial = jnp.mean(population.rewards)
     initial = jnp.where(jnp.isfinite(initial), initial, -jnp.inf)
-    return DvDState(population, bandit_init(jnp.asarray(ctx.config.lambda_arms), initial))
+    # The run's λ values, as the loop's bandit holds them (all Config.fixed_lambda when set:
+    # config.bandit_arms), so that fixing λ is data, not another program.
+    return DvDState(population, bandit_init(state.bandit.arms, initial))
 
 
 def select(ctx: Context, state: LoopState, key: jax.Array) -> Selection:
@@ -148,8 +152,6 @@ def select(ctx: Context, state: LoopState, key: jax.Array) -> Selection:
     k = ctx.config.num_selected
     arm = jnp.full((k,), bandit_draw(algo.bandit, key))
     lambdas = algo.bandit.arms[arm]
-    if ctx.config.fixed_lambda is not None:
-        lambdas = jnp.full_like(lambdas, ctx.config.fixed_lambda)
     return common.population_selection(algo.population, jnp.arange(k), lambdas, arm)
 
 

@@ -15,7 +15,9 @@ spread (``edocs_jax.bandit.scale_gains``).
 
 Ablations (Appendix A.2): ``Config.clustering`` swaps K-means for Ward, spectral or BIRCH
 (Figure 5, ``edocs_jax.clustering``); ``Config.fixed_lambda`` gives every selected policy
-that λ instead of the bandit's, and the bandit is then left untouched (Table 5).
+that λ instead of the bandit's (Table 5): the bandit's arms are then all that λ
+(``edocs_jax.config.bandit_arms``), so whatever it draws is that λ. It still counts its
+gains, which changes nothing, and the program is the bandit run's, λ being data.
 """
 
 from __future__ import annotations
@@ -84,13 +86,11 @@ def select(ctx: Context, state: LoopState, key: jax.Array) -> Selection:
 
 
 def bandit_selection(ctx: Context, state: LoopState, indices: jax.Array) -> Selection:
-    """The archive policies at ``indices``, fresh Adam states, and λ from the bandit (§3.4)
-    or ``Config.fixed_lambda``."""
+    """The archive policies at ``indices``, fresh Adam states, and λ from the bandit (§3.4),
+    whose arms are all ``Config.fixed_lambda`` when that is set."""
     config, archive = ctx.config, state.archive
     arms = bandit_lib.select(state.bandit, indices.shape[0], config.ucb_c)
-    lambdas = state.bandit.arms[arms]
-    if config.fixed_lambda is not None:
-        lambdas = jnp.full_like(lambdas, config.fixed_lambda)
+    lambdas = state.bandit.arms[arms]  # Config.fixed_lambda: every arm is that λ (config.bandit_arms)
     return common.archive_selection(ctx, archive, indices, lambdas, arms, info=reward_spread(archive))
 
 
@@ -104,8 +104,6 @@ def reward_spread(archive: archive_lib.Archive) -> jax.Array:
 def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offspring) -> LoopState:
     """Algorithm 1 line 21: offspring into the archive, scaled gains into the bandit."""
     state = insert_archive(ctx, state, offspring)
-    if ctx.config.fixed_lambda is not None:
-        return state
     gains = bandit_lib.scale_gains(offspring.rewards - selection.parent_rewards, selection.info)
     return state.replace(bandit=bandit_lib.update(state.bandit, selection.arms, gains))
 
