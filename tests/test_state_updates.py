@@ -21,6 +21,7 @@ import pytest
 from edocs_jax import Config, es
 from edocs_jax import archive as archive_lib
 from edocs_jax import bandit as bandit_lib
+from edocs_jax.config import bandit_arms
 from edocs_jax.loop import LoopState, Offspring, Selection, warm_up, zero_steps
 from edocs_jax.policy import ObsStats
 from edocs_jax.selection import ALGORITHMS, common, cvt_es, dos, dvd_es, edocs, me_es, nsr_es, qd_rl, vanilla_es
@@ -152,12 +153,14 @@ def test_edocs_update_inserts_the_offspring_and_feeds_the_scaled_gains_to_their_
     np.testing.assert_allclose(after.bandit.counts, [1.0 + 1, 2.0 + 2])
     np.testing.assert_allclose(after.bandit.totals, [0.5 - 0.375, -0.2 + 1.0 - 0.125], rtol=1e-6)
     np.testing.assert_array_equal(after.bandit.arms, [0.0, 0.5])
-    # With a fixed λ the bandit is left alone; the archive is updated the same.
+    # With a fixed λ the bandit's arms are all that λ (config.bandit_arms), so whatever it
+    # draws is that λ; the archive is updated the same, and the arms stay that λ.
     fixed = make_ctx(num_selected=4, fixed_lambda=0.5)
-    after = jax.jit(lambda s: ALGORITHMS[name].update(fixed, s, selection, children))(state)
+    assert bandit_arms(fixed.config) == (0.5, 0.5) and bandit_arms(ctx.config) == (0.0, 0.5)
+    fixed_state = make_state(scene(), bandit=bandit.replace(arms=jnp.asarray(bandit_arms(fixed.config))))
+    after = jax.jit(lambda s: ALGORITHMS[name].update(fixed, s, selection, children))(fixed_state)
     assert_archive(after.archive, SCENE_AFTER_FOUR)
-    np.testing.assert_array_equal(after.bandit.counts, [1.0, 2.0])
-    np.testing.assert_array_equal(after.bandit.totals, np.float32([0.5, -0.2]))
+    np.testing.assert_array_equal(after.bandit.arms, [0.5, 0.5])
 
 
 # 12 slots in 4 clusters (labels), slot 11 empty. Rewards are distinct; M = 2.
