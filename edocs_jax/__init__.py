@@ -1,10 +1,11 @@
 """edocs-jax: EDO-CS (Wang, Xue & Qian) and its baselines as one compiled JAX trainer.
 
 ``train(Config(...))`` runs an algorithm of :data:`ALGORITHMS` on an env of
-``edocs_jax.envs.names()`` and returns a :class:`TrainResult`; :func:`train_seeds` runs several seeds vmapped in
-one compiled program. The building blocks are public for
-users who compose their own algorithm: :func:`kmeans`, the archive (:mod:`archive`), the
-UCB bandit (:mod:`bandit`) and the ES step (:mod:`es`).
+``edocs_jax.envs.names()`` and returns a :class:`TrainResult`; :func:`train_seeds` runs
+several seeds vmapped in one compiled program, and :func:`train_variants` several configs
+that differ only in data (Table 5's fixed λ) times several seeds in one program. The
+building blocks are public for users who compose their own algorithm: :func:`kmeans`, the
+archive (:mod:`archive`), the UCB bandit (:mod:`bandit`) and the ES step (:mod:`es`).
 """
 
 import importlib.util
@@ -38,7 +39,7 @@ _mount_checkout_envs()
 from edocs_jax import archive, bandit, envs, es
 from edocs_jax.config import Config
 from edocs_jax.kmeans import kmeans
-from edocs_jax.multi import SeedsResult, train_seeds
+from edocs_jax.multi import SeedsResult, train_seeds, train_variants
 from edocs_jax.selection import ALGORITHMS, Algorithm
 from edocs_jax.train import TrainResult, train
 
@@ -55,4 +56,5 @@ __all__ = [
     "kmeans",
     "train",
     "train_seeds",
+    "train_variants",
 ]

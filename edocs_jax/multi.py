@@ -45,7 +45,7 @@ import numpy as np
 
 from edocs_jax import checkpoint as checkpoint_lib
 from edocs_jax.archive import Archive
-from edocs_jax.config import Config
+from edocs_jax.config import Config, bandit_arms
 from edocs_jax.loop import LoopState, warm_up
 from edocs_jax.metrics import JsonlSink, ProgressBar, SeedsJsonlSink, SeedsTensorBoardSink, TensorBoardSink
 from edocs_jax.selection import get, num_iterations
@@ -102,10 +102,13 @@ def chunk_length(iterations: int, log_every: int) -> int:
     return max(d for d in range(1, max(min(log_every, iterations), 1) + 1) if iterations % d == 0)
 
 
-def seeds_signature(ctx: Any, seeds: Sequence[int]) -> dict[str, Any]:
-    """:func:`~edocs_jax.checkpoint.run_signature` of a :func:`train_seeds` run: the seeds too."""
+def seeds_signature(ctx: Any, seeds: Sequence[int], arms: Sequence[Sequence[float]] | None = None) -> dict[str, Any]:
+    """:func:`~edocs_jax.checkpoint.run_signature` of a :func:`train_seeds` run: the seeds too,
+    and for :func:`train_variants` each run's bandit arms."""
     signature = checkpoint_lib.run_signature(ctx)
     signature["run"]["seeds"] = list(seeds)
+    if arms is not None:
+        signature["run"]["arms"] = [[float(x) for x in a] for a in arms]
     return signature
 
 
@@ -153,6 +156,89 @@ def train_seeds(
         resumed_from=run.resumed_from,
         finished=run.finished,
     )
+
+
+# -- runs that differ only in data, in one program ----------------------------------------------
+
+VARIANT_FIELDS = ("fixed_lambda",)
+"""Config fields in which the runs of :func:`train_variants` may differ: each is data of the
+loop state (``fixed_lambda``: the bandit's arms, ``edocs_jax.config.bandit_arms``), not of
+the compiled program."""
+
+
+def check_variants(configs: Sequence[Config]) -> None:
+    """Refuses configs that differ in anything but :data:`VARIANT_FIELDS`, naming the fields."""
+    if not configs:
+        raise ValueError("train_variants needs at least one config")
+    unset = {name: None for name in VARIANT_FIELDS}
+    unset["seed"] = 0  # the seeds are train_variants' own argument
+    base = dataclasses.asdict(configs[0].replace(**unset))
+    for i, config in enumerate(configs[1:], start=1):
+        other = dataclasses.asdict(config.replace(**unset))
+        differ = sorted(name for name in base if base[name] != other[name])
+        if differ:
+            raise ValueError(
+                f"train_variants: config {i} differs from config 0 in {', '.join(differ)}; runs in one program "
+                f"may differ only in {', '.join(VARIANT_FIELDS)} (run the others separately)"
+            )
+    if len(configs) > 1 and (configs[0].metrics_path is not None or configs[0].tensorboard_dir is not None):
+        raise ValueError(
+            "train_variants of several configs writes no metrics_path or tensorboard_dir streams (their lines "
+            "and folders are per seed, and seeds repeat across the configs); set both to None and read the results"
+        )
+
+
+def train_variants(
+    configs: Sequence[Config],
+    seeds: Sequence[int],
+    env: Any = None,
+    resume: bool | Literal["auto"] = False,
+    on_chunk: Callable[[int, LoopState], bool | None] | None = None,
+    *,
+    progress: Callable[[dict], None] | None = None,
+) -> list[SeedsResult]:
+    """Runs every config of ``configs`` once per seed of ``seeds``, all in one vmapped program.
+
+    The configs may differ only in :data:`VARIANT_FIELDS` (Table 5's ``fixed_lambda``
+    against the bandit), which the loop holds as data, so the V·S runs share one
+    compilation and one batch of rollouts (V·S·K·2n episodes a generation: what fills a
+    large accelerator). Run (v, s) starts from the key ``jax.random.key(seeds[s])`` and the
+    bandit arms of ``configs[v]``, exactly what ``train_seeds(configs[v], seeds)`` starts
+    from, so its result equals that run's up to floating-point reassociation in the batched
+    kernels (bit for bit on the CPU where the batch does not change the reduction order).
+
+    Checkpoints (``configs[0].checkpoint_dir``) hold all V·S runs, with the seeds and every
+    run's arms in the signature; ``resume`` and ``on_chunk`` are :func:`train_seeds`'.
+    Returns one :class:`SeedsResult` per config, in order.
+    """
+    configs = list(configs)
+    check_variants(configs)
+    seeds = tuple(int(s) for s in seeds)
+    if not seeds:
+        raise ValueError("train_variants needs at least one seed")
+    runs = [(config, seed) for config in configs for seed in seeds]
+    arms = [bandit_arms(config) for config, _ in runs]
+    run = drive(
+        configs[0].replace(**{name: None for name in VARIANT_FIELDS}), env, resume, tuple(s for _, s in runs),
+        on_chunk=on_chunk, progress=progress, arms=arms,
+    )
+    results = []
+    for v, config in enumerate(configs):
+        rows = slice(v * len(seeds), (v + 1) * len(seeds))
+        pick = lambda x: x[rows]  # noqa: E731,B023 - used at once
+        results.append(
+            SeedsResult(
+                seeds=seeds,
+                metrics={k: np.swapaxes(x, 0, 1)[rows].copy() for k, x in run.metrics.items()},
+                archive=jax.device_get(jax.tree.map(pick, run.state.archive)),
+                state=jax.tree.map(pick, run.state),
+                config=run.config.replace(**{name: getattr(config, name) for name in VARIANT_FIELDS}),
+                timings=run.timings,
+                resumed_from=run.resumed_from,
+                finished=run.finished,
+            )
+        )
+    return results
 
 
 # -- the host loop of every run ---------------------------------------------------------------
@@ -270,6 +356,7 @@ def drive(
     *,
     on_chunk: Callable[[int, LoopState], bool | None] | None = None,
     progress: Callable[[dict], None] | None = None,
+    arms: Sequence[Sequence[float]] | None = None,
 ) -> Driven:
     """Runs a run to its end (or to a stop): the host loop of :func:`edocs_jax.train` and
     :func:`train_seeds`.
@@ -286,6 +373,9 @@ def drive(
     the rows are streamed to JSONL and TensorBoard; the progress bar moves, and
     ``progress(latest)`` gets the latest row. A SIGINT or SIGTERM during the loop (with a
     checkpoint folder) stops it as ``on_chunk`` does, then raises :class:`RunInterrupted`.
+
+    ``arms``: with ``seeds``, the bandit's arms of each run (:func:`train_variants`); None:
+    ``config``'s (``edocs_jax.config.bandit_arms``) for every run.
     """
     check_resume(config, resume)
     started = time.perf_counter()
@@ -299,7 +389,13 @@ def drive(
     if seeds_axis:
         # Exactly the keys a one-seed run makes from each seed.
         keys = jax.random.wrap_key_data(jnp.stack([jax.random.key_data(jax.random.key(s)) for s in seeds]))
-        warm_fn = jax.jit(jax.vmap(lambda key: warm_up(ctx, algorithm, key)))
+        if arms is None:
+            warm_fn = jax.jit(jax.vmap(lambda key: warm_up(ctx, algorithm, key)))
+        else:
+            if len(arms) != len(seeds):
+                raise ValueError(f"drive: {len(arms)} rows of arms for {len(seeds)} runs")
+            arms_of_runs = jnp.asarray(arms, jnp.float32)
+            warm_fn = jax.jit(lambda keys: jax.vmap(lambda key, a: warm_up(ctx, algorithm, key, a))(keys, arms_of_runs))
         chunk_fn = jax.vmap(make_chunk(ctx, algorithm))
     else:
         keys = jax.random.key(config.seed)
@@ -319,7 +415,7 @@ def drive(
             )
         signature = None
         if store is not None:
-            signature = seeds_signature(ctx, seeds) if seeds_axis else checkpoint_lib.run_signature(ctx)
+            signature = seeds_signature(ctx, seeds, arms) if seeds_axis else checkpoint_lib.run_signature(ctx)
         abstract_state = lambda: jax.eval_shape(warm_fn, keys)  # noqa: E731
         restored = restore_run(store, signature, resume, keys, abstract_state, chunk_fn, timings, seeds_axis)
         state, history, compiling = start_run(ctx, warm_fn, chunk_fn, keys, restored, timings)
@@ -376,4 +472,4 @@ def drive(
     )
 
 
-__all__ = ["RunInterrupted", "SeedsResult", "drive", "train_seeds"]
+__all__ = ["VARIANT_FIELDS", "RunInterrupted", "SeedsResult", "drive", "train_seeds", "train_variants"]
