@@ -505,7 +505,7 @@ def main(argv: list[str] | None = None) -> Path:
     """Parses the command line, runs it, prints the summary; returns the results folder.
 
     SIGTERM is turned into the exception that Ctrl-C raises, so that both stop the run
-    the same way (:class:`edocs_jax.multi.RunInterrupted`, raised between chunks, where the
+    the same way (:class:`edocs_jax.train.RunInterrupted`, raised between chunks, where the
     loop saves a checkpoint first) and neither prints a traceback."""
     argv = sys.argv[1:] if argv is None else list(argv)
     previous = terminate_as_interrupt()
@@ -527,7 +527,7 @@ def main(argv: list[str] | None = None) -> Path:
 
 
 def terminate_as_interrupt() -> Any:
-    """Makes SIGTERM raise :class:`~edocs_jax.multi.RunInterrupted`, as Ctrl-C raises
+    """Makes SIGTERM raise :class:`~edocs_jax.train.RunInterrupted`, as Ctrl-C raises
     KeyboardInterrupt; the handler it replaces (None off the main thread, where it cannot)."""
     import threading
 

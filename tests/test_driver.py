@@ -1,4 +1,4 @@
-"""The one host loop behind ``train`` and ``train_seeds`` (``edocs_jax.multi.drive``): the
+"""The one host loop behind ``train`` and ``train_seeds`` (``edocs_jax.train.drive``): the
 same outputs for both, stopping (``on_chunk``, SIGINT, SIGTERM) with a checkpoint saved,
 and the command line's checkpoints in its results folder, Ctrl-C included.
 
@@ -7,6 +7,7 @@ session's persistent compilation cache (tests/conftest.py), which the command-li
 subprocess inherits.
 """
 
+import importlib
 import json
 import os
 import shlex
@@ -21,9 +22,11 @@ import pytest
 
 import edocs_jax
 import edocs_jax.__main__ as cli
-from edocs_jax import Config, checkpoint, multi
+from edocs_jax import Config, checkpoint
 from edocs_jax.metrics import MetricsHistory
 from edocs_jax.multi import RunInterrupted, train_seeds
+
+train_module = importlib.import_module("edocs_jax.train")  # the module: edocs_jax.train is the function
 
 ROOT = Path(__file__).resolve().parents[1]
 # tests/test_train.py's tiny run, 4 iterations in chunks of 2, and tests/test_algorithms.py's
@@ -99,7 +102,7 @@ def test_train_and_train_seeds_give_the_same_outputs(tmp_path, capfd):
 def test_the_progress_bar_of_seeds_shows_all_steps_the_best_seed_and_the_smallest_archive():
     latest = {"env_steps": np.array([10.0, 30.0]), "best_reward": np.array([np.nan, -2.0]),
               "archive_size": np.array([5, 3]), "iteration": np.array([4, 4])}
-    assert multi.seeds_summary(latest) == {"env_steps": 40.0, "best_reward": -2.0, "archive_size": 3}
+    assert train_module.seeds_summary(latest) == {"env_steps": 40.0, "best_reward": -2.0, "archive_size": 3}
 
 
 # -- stopping: on_chunk and signals -----------------------------------------------------------
@@ -169,7 +172,7 @@ def test_the_default_interval_saves_a_run_of_120_iterations_by_iteration_20():
 
     config, last = Config(), 0
     for done in range(config.log_every, 121, config.log_every):
-        last = multi.save_if_due(Store(), config, {}, last, done, 120, None, MetricsHistory(120), {})
+        last = train_module.save_if_due(Store(), config, {}, last, done, 120, None, MetricsHistory(120), {})
     assert saved and saved[0] <= 20 and saved[-1] == 120
 
 
@@ -241,7 +244,7 @@ def interrupt_while_compiling(monkeypatch, how):
             time.sleep(1)  # the handler raises as soon as the signal is delivered
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(multi, "start_run", start_run)
+    monkeypatch.setattr(train_module, "start_run", start_run)
 
 
 @pytest.mark.parametrize("how,code", [("ctrl_c", 130), ("sigterm", 143)])

@@ -156,7 +156,7 @@ def test_contract_and_task_facts(name):
             ("bwd", "bwd", "sum", "max"),
         ]
     if name == "antwall":
-        assert {m.name: m.archive for m in spec.eval_metrics} == {"goal_distance": "min", "past_wall": "max"}
+        assert {m.name: m.archive for m in spec.eval_metrics} == {"goal_distance": "min", "past_wall": "any"}
         assert callable(env.draw)
 
 

@@ -281,7 +281,8 @@ def test_dos_select_takes_the_best_subset_of_valid_slots_or_the_best_policies_wh
 
 def test_vanilla_es_select_and_update_carry_the_parent_and_its_adam_state():
     ctx = make_ctx(num_selected=2)
-    population = vanilla_es.Population(jnp.asarray([[1.0, 2.0, 3.0]]), opt_states(1, 4), jnp.asarray([0.25]))
+    population = common.Population(jnp.asarray([[1.0, 2.0, 3.0]]), opt_states(1, 4), jnp.asarray([0.25]),
+                                   jnp.asarray([[7.0, 8.0]]))
     state = make_state(scene(), algo=population)
     selection = vanilla_es.select(ctx, state, jax.random.key(0))
     np.testing.assert_array_equal(selection.params, [[1.0, 2.0, 3.0]])
@@ -293,12 +294,14 @@ def test_vanilla_es_select_and_update_carry_the_parent_and_its_adam_state():
     np.testing.assert_array_equal(after.algo.params, [[100.0] * P])
     assert adam_counts(after.algo.opt_state).tolist() == [7]
     np.testing.assert_array_equal(after.algo.rewards, [0.5])
+    np.testing.assert_array_equal(after.algo.descriptors, [[5.0, 5.0]])
     assert_archive(after.archive, [(0.0, 1.0, [0, 0], 0), (10.0, 2.0, [1, 0], 1), (100.0, 0.5, [5, 5], 2), None])
     # A diverged offspring leaves the parent and the archive as they were.
     after = update(state, selection, scene_offspring(DIVERGED))
     np.testing.assert_array_equal(after.algo.params, [[1.0, 2.0, 3.0]])
     assert adam_counts(after.algo.opt_state).tolist() == [4]
     np.testing.assert_array_equal(after.algo.rewards, [0.25])
+    np.testing.assert_array_equal(after.algo.descriptors, [[7.0, 8.0]])
     assert_archive(after.archive, [(0.0, 1.0, [0, 0], 0), (10.0, 2.0, [1, 0], 1), None, None])
 
 

@@ -103,7 +103,9 @@ class Killed(Exception):
 
 
 def test_a_killed_run_continues_from_its_checkpoint_with_the_same_result(tmp_path, monkeypatch, capsys):
-    from edocs_jax import checkpoint, multi
+    from edocs_jax import checkpoint
+
+    train_module = importlib.import_module("edocs_jax.train")  # the module, not the function
 
     # The quick sweep's budget at tiny shapes: what is tested is the checkpointing, not the maze.
     tiny = ("hidden_sizes=(8,)", "archive_size=8", "novelty_k=3", "episode_length=20", "num_pairs=8")
@@ -113,7 +115,7 @@ def test_a_killed_run_continues_from_its_checkpoint_with_the_same_result(tmp_pat
     s = dataclasses.replace(plain, results_dir=tmp_path / "ck", checkpoint_every=2)
     config = sweep.config_of(s, run)
     assert config.checkpoint_every == 2 and sweep.comparable(config) == reference["config"]
-    real_save = multi.save_if_due
+    real_save = train_module.save_if_due
 
     def save_then_die(*args):
         saved = real_save(*args)
@@ -121,7 +123,7 @@ def test_a_killed_run_continues_from_its_checkpoint_with_the_same_result(tmp_pat
             raise Killed
         return saved
 
-    monkeypatch.setattr(multi, "save_if_due", save_then_die)
+    monkeypatch.setattr(train_module, "save_if_due", save_then_die)
     with pytest.raises(Killed):
         sweep.run_one(s, run)
     monkeypatch.undo()
@@ -133,7 +135,7 @@ def test_a_killed_run_continues_from_its_checkpoint_with_the_same_result(tmp_pat
     assert json.loads(result.read_text())["metrics"] == reference["metrics"]
     # A killed run of other seeds is not resumed: the run starts afresh.
     other = dataclasses.replace(s, seeds=(0, 2))
-    monkeypatch.setattr(multi, "save_if_due", save_then_die)
+    monkeypatch.setattr(train_module, "save_if_due", save_then_die)
     with pytest.raises(Killed):
         sweep.run_one(other, run)
     monkeypatch.undo()
