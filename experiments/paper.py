@@ -12,7 +12,8 @@ in one program per run (:func:`edocs_jax.multi.train_seeds`):
 
 1. AntWall (Figure 2): every algorithm of Table 1 at ``Config.paper("antwall")``;
 2. Figure 4: the archive's behaviours of the EDO-CS AntWall run, recorded at every chunk;
-3. Table 5 on AntWall: EDO-CS with λ fixed at 0 and at 0.5 instead of the bandit;
+3. Table 5 on AntWall: EDO-CS with λ fixed at 0 and at 0.5 instead of the bandit, the two
+   runs × six seeds in one program (``Entry.together``, :func:`edocs_jax.multi.train_variants`);
 4. Table 2: HalfCheetahFwdBwd and AntFwdBwd, EDO-CS, QD-RL and Vanilla ES first;
 5. Figure 3: Hopper, Walker2d, Ant, Humanoid, every algorithm but ME-ES (§4.3).
 
@@ -83,6 +84,9 @@ class Entry:
     variant: tuple[tuple[str, Any], ...] = ()  # Config fields beyond the paper's (Table 5's fixed λ)
     figure: str = ""
     fraction: float = 1.0  # of the paper's budget; stated in every table that uses the run
+    # Entries of one env with the same name here run as one program (multi.train_variants:
+    # they may differ only in data, Table 5's fixed λ), with one checkpoint; "" runs alone.
+    together: str = ""
 
     @property
     def label(self) -> str:
@@ -95,8 +99,8 @@ class Entry:
 
 PLAN: tuple[Entry, ...] = (
     *(Entry("antwall", algo, figure="Figure 2") for algo in FIGURE_2),
-    Entry("antwall", "edocs", (("fixed_lambda", 0.0),), figure="Table 5"),
-    Entry("antwall", "edocs", (("fixed_lambda", 0.5),), figure="Table 5"),
+    Entry("antwall", "edocs", (("fixed_lambda", 0.0),), figure="Table 5", together="table5_fixed_lambda"),
+    Entry("antwall", "edocs", (("fixed_lambda", 0.5),), figure="Table 5", together="table5_fixed_lambda"),
     *(Entry(env, algo, figure="Table 2") for env in ("halfcheetah_fwdbwd", "ant_fwdbwd") for algo in FIGURE_2),
     *(
         Entry(env, algo, figure="Figure 3")
@@ -137,7 +141,15 @@ def result_path(entry: Entry, root: Path = ROOT) -> Path:
 
 
 def checkpoint_dir(entry: Entry, root: Path = ROOT) -> Path:
-    return root / "checkpoints" / entry.env / entry.label
+    """The entry's checkpoints: its own, or its group's (``Entry.together``)."""
+    return root / "checkpoints" / entry.env / (entry.together or entry.label)
+
+
+def group_of(entry: Entry, plan: tuple[Entry, ...] = PLAN) -> list[Entry]:
+    """The entries that run in one program with ``entry`` (itself first when alone)."""
+    if not entry.together:
+        return [entry]
+    return [e for e in plan if e.env == entry.env and e.together == entry.together]
 
 
 def progress_path(entry: Entry, root: Path = ROOT) -> Path:
@@ -188,12 +200,12 @@ def status(root: Path = ROOT, only: tuple[str, ...] = (), plan: tuple[Entry, ...
         total = known.get("iterations", num_iterations(ALGORITHMS[entry.algo], config_of(entry, root, overrides)))
         gpu = f"{known['gpu_s'] / 60:.1f}" if "gpu_s" in known else ""
         done = done if state != "missing" else 0
-        now = so_far(entry, root) if state == "partial" else ""
+        now = so_far(entry, root, plan) if state == "partial" else ""
         lines.append(f"| {entry.key} | {entry.figure} | {state} | {done} / {total} | {gpu} | {now} |")
     return "\n".join(lines)
 
 
-def so_far(entry: Entry, root: Path = ROOT) -> str:
+def so_far(entry: Entry, root: Path = ROOT, plan: tuple[Entry, ...] = PLAN) -> str:
     """Where a partial run stands at its last checkpoint: the archive's best reward (mean ±
     std over seeds) and, for each of the task's yes/no tests (past the wall, at the goal), how
     many seeds' best-reward policy passes it and how many seeds' archives hold any policy that
@@ -204,6 +216,11 @@ def so_far(entry: Entry, root: Path = ROOT) -> str:
         history = Checkpointer(checkpoint_dir(entry, root)).read_history()
     except CheckpointError as error:
         return f"unreadable: {str(error).splitlines()[0][:80]}"
+    group = group_of(entry, plan)
+    if len(group) > 1:  # rows of a group are (runs of every member's seeds, ...): this member's
+        runs = next(iter(history.values())).shape[1] // len(group)
+        i = group.index(entry)
+        history = {name: rows[:, i * runs:(i + 1) * runs] for name, rows in history.items()}
     best = history["best_reward"][-1]  # (seeds,)
     parts = [f"best reward {np.mean(best):.4g} ± {np.std(best):.2g}"]
     for score in ("past_wall", "reached_goal"):
@@ -249,7 +266,7 @@ def run(
     queue = [e for e in selected(only, plan) if state_of(e, root)[0] != "done"]
     lock = threading.Lock()
 
-    def next_entry() -> Entry | None:
+    def next_entries() -> list[Entry] | None:
         with lock:
             if not queue:
                 return None
@@ -258,11 +275,13 @@ def run(
                 print(f"{left:.0f} s left: not starting {', '.join(e.key for e in queue)}", flush=True)
                 queue.clear()
                 return None
-            return queue.pop(0)
+            group = group_of(queue[0], plan)  # the whole group, which runs (and finishes) as one
+            queue[:] = [e for e in queue if e not in group]
+            return group
 
     def worker() -> None:
         # An entry that stops before its end stopped for the deadline: so does its worker.
-        while (entry := next_entry()) is not None and run_entry(entry, deadline, seeds, root, overrides):
+        while (entries := next_entries()) is not None and run_entries(entries, deadline, seeds, root, overrides):
             pass
 
     if concurrent == 1:
@@ -276,13 +295,24 @@ def run(
 def run_entry(
     entry: Entry, deadline: float, seeds: tuple[int, ...], root: Path, overrides: dict[str, Any] | None = None
 ) -> bool:
-    """Runs (or resumes) one entry until it finishes or the deadline nears; True if it finished."""
-    from edocs_jax.multi import train_seeds
+    """Runs (or resumes) one entry alone until it finishes or the deadline nears; True if it finished."""
+    return run_entries([entry], deadline, seeds, root, overrides)
 
-    config = config_of(entry, root, overrides)
-    ckpt = Path(config.checkpoint_dir)
+
+def run_entries(
+    entries: list[Entry], deadline: float, seeds: tuple[int, ...], root: Path, overrides: dict[str, Any] | None = None
+) -> bool:
+    """Runs (or resumes) one entry, or one group of entries as one program (``Entry.together``:
+    ``train_variants``, one checkpoint), until it finishes or the deadline nears; True if it did."""
+    from edocs_jax.multi import train_seeds, train_variants
+
+    first = entries[0]
+    name = first.key if len(entries) == 1 else f"{first.env}/{first.together} ({', '.join(e.label for e in entries)})"
+    configs = [config_of(entry, root, overrides) for entry in entries]
+    ckpt = Path(configs[0].checkpoint_dir)
     snapshots_path = ckpt / "snapshots.json"
-    snapshots = read_json(snapshots_path, []) if entry.algo == "edocs" else None
+    # Figure 4's archives of an EDO-CS run of its own (a group's would mix its members).
+    snapshots = read_json(snapshots_path, []) if first.algo == "edocs" and len(entries) == 1 else None
     started = time.monotonic()
     # The first chunk's time also holds building, compiling and the warm-up: an over-estimate,
     # so the stop it predicts comes early, never late.
@@ -298,39 +328,49 @@ def run_entry(
             valid = np.asarray(archive.valid).tolist()
             snapshots.append({"iteration": done, "descriptors": rounded(archive.descriptors), "valid": valid})
             write_json(snapshots_path, snapshots)
-        print(f"  {entry.key}: {done} iterations, {chunk_s[0]:.1f} s the last chunk", flush=True)
+        print(f"  {name}: {done} iterations, {chunk_s[0]:.1f} s the last chunk", flush=True)
         return deadline - now < 1.3 * chunk_s[0] + SAVE_MARGIN_S
 
-    print(f"{entry.key}: {num_iterations(ALGORITHMS[entry.algo], config)} iterations × {len(seeds)} seeds", flush=True)
+    def train(resume: bool | str) -> list[Any]:
+        if len(configs) == 1:
+            return [train_seeds(configs[0], seeds, resume=resume, on_chunk=on_chunk)]
+        return train_variants(configs, seeds, resume=resume, on_chunk=on_chunk)
+
+    iterations = num_iterations(ALGORITHMS[first.algo], configs[0])
+    print(f"{name}: {iterations} iterations × {len(seeds)} seeds × {len(entries)} run(s)", flush=True)
     try:
-        result = train_seeds(config, seeds, resume="auto", on_chunk=on_chunk)
+        results = train("auto")
     except CheckpointError as error:
-        print(f"  checkpoint of {entry.key} not resumed, starting afresh: {str(error).splitlines()[0]}", flush=True)
+        print(f"  checkpoint of {name} not resumed, starting afresh: {str(error).splitlines()[0]}", flush=True)
         shutil.rmtree(ckpt, ignore_errors=True)
         snapshots = [] if snapshots is not None else None
-        result = train_seeds(config, seeds, resume=False, on_chunk=on_chunk)
+        results = train(False)
+    result = results[0]
     if snapshots is not None and result.resumed_from is not None:
         snapshots[:] = sorted({s["iteration"]: s for s in snapshots}.values(), key=lambda s: s["iteration"])
     spent = time.monotonic() - started
-    print(f"  {entry.key}: timings {format_timings(result.timings)}", flush=True)
-    known = read_json(progress_path(entry, root), {"gpu_s": 0.0, "calls": 0})
+    print(f"  {name}: timings {format_timings(result.timings)}", flush=True)
+    known = read_json(progress_path(first, root), {"gpu_s": 0.0, "calls": 0})
     known.update(
         gpu_s=known["gpu_s"] + spent,
         calls=known["calls"] + 1,
         iterations_done=int(result.state.iteration[0]),
-        iterations=num_iterations(ALGORITHMS[entry.algo], config),
+        iterations=iterations,
         device=device_name(),
     )
+    if len(entries) > 1:
+        known["runs_in_program"] = [e.label for e in entries]  # GPU seconds are the program's, shared
     known.setdefault("call_log", []).append(call_summary(result, spent))
-    share = known['call_log'][-1]['chunk_share']
-    print(f"  {entry.key}: {share:.0%} of the call's {spent:.0f} s in chunks", flush=True)
+    share = known["call_log"][-1]["chunk_share"]
+    print(f"  {name}: {share:.0%} of the call's {spent:.0f} s in chunks", flush=True)
     if not result.finished:
-        write_json(progress_path(entry, root), known)
-        print(f"  {entry.key}: stopped at {known['iterations_done']} iterations, checkpoint kept", flush=True)
+        write_json(progress_path(first, root), known)
+        print(f"  {name}: stopped at {known['iterations_done']} iterations, checkpoint kept", flush=True)
         return False
-    write_json(result_path(entry, root), record(entry, config, result, known, snapshots))
+    for entry, config, result in zip(entries, configs, results, strict=True):
+        write_json(result_path(entry, root), record(entry, config, result, known, snapshots))
     shutil.rmtree(ckpt, ignore_errors=True)
-    print(f"  {entry.key}: finished in {known['gpu_s'] / 60:.1f} GPU min over {known['calls']} call(s)", flush=True)
+    print(f"  {name}: finished in {known['gpu_s'] / 60:.1f} GPU min over {known['calls']} call(s)", flush=True)
     return True
 
 

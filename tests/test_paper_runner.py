@@ -4,6 +4,7 @@ reproduction needs."""
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import time
@@ -133,3 +134,27 @@ def test_help_is_plain_words(script, capsys):
         {"paper": paper, "paper_report": paper_report}[script].main(["--help"])
     text = capsys.readouterr().out
     assert "usage: python experiments/" in text and "`" not in text and ":func:" not in text
+
+
+def test_a_group_runs_as_one_program_and_equals_its_runs_alone(tmp_path):
+    """Table 5's two fixed-λ runs are one program (Entry.together); stopped after a chunk and
+    resumed, each run's record equals its run made alone."""
+    alone = (paper.Entry("point_maze", "edocs", (("fixed_lambda", 0.0),)),
+             paper.Entry("point_maze", "edocs", (("fixed_lambda", 0.5),)))
+    grouped = tuple(dataclasses.replace(e, together="t5") for e in alone)
+    paper.run(3600, seeds=SEEDS, root=tmp_path / "alone", plan=alone, overrides=TINY)
+    root = tmp_path / "together"
+    assert paper.group_of(grouped[1], grouped) == list(grouped)
+    assert paper.checkpoint_dir(grouped[0], root) == paper.checkpoint_dir(grouped[1], root) == (
+        root / "checkpoints" / "point_maze" / "t5")
+    assert not paper.run_entries(list(grouped), time.monotonic(), SEEDS, root, TINY)  # stops after a chunk
+    assert [paper.state_of(e, root)[0] for e in grouped] == ["partial", "partial"]
+    table = paper.status(root, plan=grouped, overrides=TINY)
+    for entry in grouped:  # each member's own seeds in its status line
+        assert f"| {entry.key} |  | partial |" in table
+    paper.run(3600, seeds=SEEDS, root=root, plan=grouped, overrides=TINY)
+    for a, b in zip(alone, grouped, strict=True):
+        one, two = (json.loads(paper.result_path(e, r).read_text()) for e, r in ((a, tmp_path / "alone"), (b, root)))
+        assert one["metrics"] == two["metrics"] and one["archive"] == two["archive"], a.key
+        assert two["config"]["fixed_lambda"] == dict(a.variant)["fixed_lambda"]
+    assert not (root / "checkpoints" / "point_maze" / "t5").exists()
