@@ -294,7 +294,9 @@ def insert_archive(ctx: Context, state: LoopState, policies: Offspring) -> LoopS
     return state.replace(archive=archive)
 
 
-def warm_up(ctx: Context, algorithm: Any, key: jax.Array, arms: jax.Array | None = None) -> LoopState:
+def warm_up(
+    ctx: Context, algorithm: Any, key: jax.Array, arms: jax.Array | None = None, data: Any = None
+) -> LoopState:
     """Algorithm 1, lines 1-5: l random policies, evaluated and added to an empty archive
     one by one; the bandit, the observation statistics, the action characterization's
     states and the algorithm's own state are set up here too.
@@ -311,7 +313,8 @@ def warm_up(ctx: Context, algorithm: Any, key: jax.Array, arms: jax.Array | None
 
     ``arms``: the bandit's values of λ, by default ``config.bandit_arms(ctx.config)``; an
     argument so that runs differing only in them (Table 5's fixed λ against the bandit) are
-    one program vmapped over them (``edocs_jax.multi.train_variants``).
+    one program vmapped over them (``edocs_jax.multi.train_variants``). ``data``: the run's
+    ``Algorithm.run_data`` (by default the config's), for the algorithms that have one.
     """
     config = ctx.config
     arms = jnp.asarray(config_lib.bandit_arms(config) if arms is None else arms, jnp.float32)
@@ -346,7 +349,11 @@ def warm_up(ctx: Context, algorithm: Any, key: jax.Array, arms: jax.Array | None
     if config.behavior == "action":
         descriptors = action_descriptors(ctx.policy, params, stats, behavior_states)
     warm = Offspring(params, None, rewards, descriptors, extras)
-    state = state.replace(algo=algorithm.init(ctx, state, warm, algo_key))
+    if algorithm.run_data is None:
+        algo_state = algorithm.init(ctx, state, warm, algo_key)
+    else:
+        algo_state = algorithm.init(ctx, state, warm, algo_key, algorithm.run_data(config) if data is None else data)
+    state = state.replace(algo=algo_state)
     state = (algorithm.insert or insert_archive)(ctx, state, warm)
     return state.replace(
         env_steps=add_steps(zero_steps(), jnp.sum(episodes.steps)),

@@ -34,6 +34,7 @@ from typing import Any, Literal
 import jax
 import numpy as np
 
+from edocs_jax import selection
 from edocs_jax.archive import Archive
 from edocs_jax.config import Config, bandit_arms
 from edocs_jax.loop import LoopState
@@ -134,15 +135,33 @@ def train_seeds(
 VARIANT_FIELDS = ("fixed_lambda",)
 """Config fields in which the runs of :func:`train_variants` may differ: each is data of the
 loop state (``fixed_lambda``: the bandit's arms, ``edocs_jax.config.bandit_arms``), not of
-the compiled program."""
+the compiled program. ``algo`` may differ too where one algorithm's program hosts the others
+(``Algorithm.hosts``: NSR-ES's runs Vanilla ES), :func:`program_algorithm`."""
+
+
+def program_algorithm(configs: Sequence[Config]) -> str:
+    """The algorithm whose program runs every config: their one ``algo``, or the one among
+    them that hosts all the others (``Algorithm.hosts``); a ValueError naming what can share."""
+    algos = list(dict.fromkeys(config.algo for config in configs))
+    for name in algos:
+        if all(a == name or a in selection.get(name).hosts for a in algos):
+            return name
+    shared = [f"{a} with {', '.join(alg.hosts)}" for a, alg in selection.ALGORITHMS.items() if alg.hosts]
+    raise ValueError(
+        f"train_variants: {', '.join(algos)} cannot run in one program; algorithms that can: "
+        f"{'; '.join(shared) or 'none'} (run the others separately)"
+    )
 
 
 def check_variants(configs: Sequence[Config]) -> None:
-    """Refuses configs that differ in anything but :data:`VARIANT_FIELDS`, naming the fields."""
+    """Refuses configs that differ in anything but :data:`VARIANT_FIELDS` and a hosted
+    ``algo``, naming the fields."""
     if not configs:
         raise ValueError("train_variants needs at least one config")
+    program_algorithm(configs)
     unset = {name: None for name in VARIANT_FIELDS}
     unset["seed"] = 0  # the seeds are train_variants' own argument
+    unset["algo"] = configs[0].algo  # checked by program_algorithm
     base = dataclasses.asdict(configs[0].replace(**unset))
     for i, config in enumerate(configs[1:], start=1):
         other = dataclasses.asdict(config.replace(**unset))
@@ -171,15 +190,18 @@ def train_variants(
     """Runs every config of ``configs`` once per seed of ``seeds``, all in one vmapped program.
 
     The configs may differ only in :data:`VARIANT_FIELDS` (Table 5's ``fixed_lambda``
-    against the bandit), which the loop holds as data, so the V·S runs share one
+    against the bandit) and in an ``algo`` that another's program hosts (Vanilla ES beside
+    NSR-ES, :func:`program_algorithm`), which the loop holds as data, so the V·S runs share one
     compilation and one batch of rollouts (V·S·K·2n episodes a generation: what fills a
     large accelerator). Run (v, s) starts from the key ``jax.random.key(seeds[s])`` and the
-    bandit arms of ``configs[v]``, exactly what ``train_seeds(configs[v], seeds)`` starts
-    from, so its result equals that run's up to floating-point reassociation in the batched
-    kernels (bit for bit on the CPU where the batch does not change the reduction order).
+    bandit arms (and the host's ``run_data``) of ``configs[v]``, exactly what
+    ``train_seeds(configs[v], seeds)`` starts from, so its result equals that run's up to
+    floating-point reassociation in the batched kernels (bit for bit on the CPU where the
+    batch does not change the reduction order). A hosted run's ``state.algo`` is the host's
+    kind of state (a Vanilla ES run's one agent is agent 0 of NSR-ES's population).
 
     Checkpoints (``configs[0].checkpoint_dir``) hold all V·S runs, with the seeds and every
-    run's arms in the signature; ``resume`` and ``on_chunk`` are :func:`train_seeds`'.
+    run's arms and algorithm in the signature; ``resume`` and ``on_chunk`` are :func:`train_seeds`'.
     Returns one :class:`SeedsResult` per config, in order.
     """
     configs = list(configs)
@@ -189,9 +211,11 @@ def train_variants(
         raise ValueError("train_variants needs at least one seed")
     runs = [(config, seed) for config in configs for seed in seeds]
     arms = [bandit_arms(config) for config, _ in runs]
+    host = program_algorithm(configs)
+    algos = None if all(config.algo == host for config in configs) else [config.algo for config, _ in runs]
     run = drive(
-        configs[0].replace(**{name: None for name in VARIANT_FIELDS}), env, resume, tuple(s for _, s in runs),
-        on_chunk=on_chunk, progress=progress, arms=arms,
+        configs[0].replace(algo=host, **{name: None for name in VARIANT_FIELDS}), env, resume,
+        tuple(s for _, s in runs), on_chunk=on_chunk, progress=progress, arms=arms, algos=algos,
     )
     results = []
     for v, config in enumerate(configs):
@@ -203,7 +227,7 @@ def train_variants(
                 metrics={k: np.swapaxes(x, 0, 1)[rows].copy() for k, x in run.metrics.items()},
                 archive=jax.device_get(jax.tree.map(pick, run.state.archive)),
                 state=jax.tree.map(pick, run.state),
-                config=run.config.replace(**{name: getattr(config, name) for name in VARIANT_FIELDS}),
+                config=run.config.replace(algo=config.algo, **{name: getattr(config, name) for name in VARIANT_FIELDS}),
                 timings=run.timings,
                 resumed_from=run.resumed_from,
                 finished=run.finished,
@@ -218,6 +242,7 @@ __all__ = [
     "SeedsResult",
     "chunk_length",
     "drive",
+    "program_algorithm",
     "seeds_signature",
     "train_seeds",
     "train_variants",

@@ -36,7 +36,7 @@ from edocs_jax import checkpoint as checkpoint_lib
 from edocs_jax import envs, es, selection
 from edocs_jax import sharding as sharding_lib
 from edocs_jax.archive import Archive
-from edocs_jax.config import Config
+from edocs_jax.config import Config, bandit_arms
 from edocs_jax.loop import Context, LoopState, iteration, warm_up
 from edocs_jax.metrics import (
     JsonlSink,
@@ -358,14 +358,44 @@ def chunk_length(iterations: int, log_every: int) -> int:
     return max(d for d in range(1, max(min(log_every, iterations), 1) + 1) if iterations % d == 0)
 
 
-def seeds_signature(ctx: Any, seeds: Sequence[int], arms: Sequence[Sequence[float]] | None = None) -> dict[str, Any]:
+def seeds_signature(
+    ctx: Any,
+    seeds: Sequence[int],
+    arms: Sequence[Sequence[float]] | None = None,
+    algos: Sequence[str] | None = None,
+) -> dict[str, Any]:
     """:func:`~edocs_jax.checkpoint.run_signature` of a :func:`train_seeds` run: the seeds too,
-    and for :func:`train_variants` each run's bandit arms."""
+    and for :func:`train_variants` each run's bandit arms and (where the program hosts another
+    algorithm's runs) each run's algorithm."""
     signature = checkpoint_lib.run_signature(ctx)
     signature["run"]["seeds"] = list(seeds)
     if arms is not None:
         signature["run"]["arms"] = [[float(x) for x in a] for a in arms]
+    if algos is not None:
+        signature["run"]["algos"] = list(algos)
     return signature
+
+
+def run_variants(
+    ctx: Any, algorithm: Any, runs: int, arms: Sequence[Sequence[float]] | None, algos: Sequence[str] | None
+) -> tuple[jax.Array, Any]:
+    """Each run's bandit arms, (runs, m), and its ``Algorithm.run_data`` stacked over the runs
+    (None where the algorithm has none), for :func:`drive`'s runs of several variants."""
+    arms = [bandit_arms(ctx.config)] * runs if arms is None else arms
+    if len(arms) != runs:
+        raise ValueError(f"drive: {len(arms)} rows of arms for {runs} runs")
+    algos = [algorithm.name] * runs if algos is None else algos
+    if len(algos) != runs:
+        raise ValueError(f"drive: {len(algos)} algorithms for {runs} runs")
+    allowed = (algorithm.name, *algorithm.hosts)
+    foreign = sorted({a for a in algos if a not in allowed})
+    if foreign:
+        raise ValueError(f"drive: the program of {algorithm.name} runs {', '.join(allowed)}, not {', '.join(foreign)}")
+    data = None
+    if algorithm.run_data is not None:
+        per_run = [algorithm.run_data(ctx.config.replace(algo=a)) for a in algos]
+        data = jax.tree.map(lambda *rows: jnp.stack(rows), *per_run)
+    return jnp.asarray(arms, jnp.float32), data
 
 
 # -- the host loop of every run ---------------------------------------------------------------
@@ -484,6 +514,7 @@ def drive(
     on_chunk: Callable[[int, LoopState], bool | None] | None = None,
     progress: Callable[[dict], None] | None = None,
     arms: Sequence[Sequence[float]] | None = None,
+    algos: Sequence[str] | None = None,
 ) -> Driven:
     """Runs a run to its end (or to a stop): the host loop of :func:`edocs_jax.train` and
     :func:`train_seeds`.
@@ -502,7 +533,9 @@ def drive(
     checkpoint folder) stops it as ``on_chunk`` does, then raises :class:`RunInterrupted`.
 
     ``arms``: with ``seeds``, the bandit's arms of each run (:func:`train_variants`); None:
-    ``config``'s (``edocs_jax.config.bandit_arms``) for every run.
+    ``config``'s (``edocs_jax.config.bandit_arms``) for every run. ``algos``: with ``seeds``,
+    each run's algorithm, ``config.algo`` or one it hosts (``Algorithm.hosts``), whose
+    ``run_data`` the run starts from; None: ``config.algo`` for every run.
     """
     check_resume(config, resume)
     started = time.perf_counter()
@@ -516,13 +549,15 @@ def drive(
     if seeds_axis:
         # Exactly the keys a one-seed run makes from each seed.
         keys = jax.random.wrap_key_data(jnp.stack([jax.random.key_data(jax.random.key(s)) for s in seeds]))
-        if arms is None:
+        if arms is None and algos is None:
             warm_fn = jax.jit(jax.vmap(lambda key: warm_up(ctx, algorithm, key)))
         else:
-            if len(arms) != len(seeds):
-                raise ValueError(f"drive: {len(arms)} rows of arms for {len(seeds)} runs")
-            arms_of_runs = jnp.asarray(arms, jnp.float32)
-            warm_fn = jax.jit(lambda keys: jax.vmap(lambda key, a: warm_up(ctx, algorithm, key, a))(keys, arms_of_runs))
+            arms_of_runs, data_of_runs = run_variants(ctx, algorithm, len(seeds), arms, algos)
+            warm_fn = jax.jit(
+                lambda keys: jax.vmap(lambda key, a, d: warm_up(ctx, algorithm, key, a, d))(
+                    keys, arms_of_runs, data_of_runs
+                )
+            )
         chunk_fn = jax.vmap(make_chunk(ctx, algorithm))
     else:
         keys = jax.random.key(config.seed)
@@ -542,7 +577,7 @@ def drive(
             )
         signature = None
         if store is not None:
-            signature = seeds_signature(ctx, seeds, arms) if seeds_axis else checkpoint_lib.run_signature(ctx)
+            signature = seeds_signature(ctx, seeds, arms, algos) if seeds_axis else checkpoint_lib.run_signature(ctx)
         abstract_state = lambda: jax.eval_shape(warm_fn, keys)  # noqa: E731
         restored = restore_run(store, signature, resume, keys, abstract_state, chunk_fn, timings, seeds_axis)
         state, history, compiling = start_run(ctx, warm_fn, chunk_fn, keys, restored, timings)

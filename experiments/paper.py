@@ -3,7 +3,7 @@
     python experiments/paper.py status                       # runs done, partial (where they stand), missing
     python experiments/paper.py run --budget-s 540           # run the plan in order for 540 s, then stop
     python experiments/paper.py run --only antwall --budget-s 540
-    python experiments/paper.py run --only antwall/vanilla_es antwall/nsr_es --concurrent 2   # two at once
+    python experiments/paper.py run --only antwall/qd_rl antwall/dvd_es --concurrent 2   # two programs at once
     python experiments/paper_report.py                       # tables and figures from the finished runs
     python experiments/paper.py pack                         # partial runs' checkpoints -> partial.tgz (commit it)
 
@@ -14,6 +14,7 @@ in one program per run (:func:`edocs_jax.multi.train_seeds`):
 2. Figure 4: the archive's behaviours of the EDO-CS AntWall run, recorded at every chunk;
 3. Table 5 on AntWall: EDO-CS with λ fixed at 0 and at 0.5 instead of the bandit, the two
    runs × six seeds in one program (``Entry.together``, :func:`edocs_jax.multi.train_variants`);
+   so, on every task, are Vanilla ES and NSR-ES (:data:`ONE_PARENT`);
 4. Table 2: HalfCheetahFwdBwd and AntFwdBwd, EDO-CS, QD-RL and Vanilla ES first;
 5. Figure 3: Hopper, Walker2d, Ant, Humanoid, every algorithm but ME-ES (§4.3).
 
@@ -97,13 +98,24 @@ class Entry:
         return f"{self.env}/{self.label}"
 
 
+ONE_PARENT = ("vanilla_es", "nsr_es")
+"""The one-parent runs, one program per task: NSR-ES's hosts Vanilla ES's runs as data
+(``Algorithm.hosts``). They are latency-bound (200 rollouts a generation per seed), so
+twelve runs at once take little longer than six, and never longer than the two one after
+the other wherever throughput does not fall with the batch (``BENCHMARKS.md``)."""
+
+
+def figure_entry(env: str, algo: str, figure: str) -> Entry:
+    return Entry(env, algo, figure=figure, together="one_parent" if algo in ONE_PARENT else "")
+
+
 PLAN: tuple[Entry, ...] = (
-    *(Entry("antwall", algo, figure="Figure 2") for algo in FIGURE_2),
+    *(figure_entry("antwall", algo, "Figure 2") for algo in FIGURE_2),
     Entry("antwall", "edocs", (("fixed_lambda", 0.0),), figure="Table 5", together="table5_fixed_lambda"),
     Entry("antwall", "edocs", (("fixed_lambda", 0.5),), figure="Table 5", together="table5_fixed_lambda"),
-    *(Entry(env, algo, figure="Table 2") for env in ("halfcheetah_fwdbwd", "ant_fwdbwd") for algo in FIGURE_2),
+    *(figure_entry(env, algo, "Table 2") for env in ("halfcheetah_fwdbwd", "ant_fwdbwd") for algo in FIGURE_2),
     *(
-        Entry(env, algo, figure="Figure 3")
+        figure_entry(env, algo, "Figure 3")
         for env in ("hopper", "walker2d", "ant", "humanoid")
         for algo in FIGURE_2
         if algo != "me_es"  # §4.3: ME-ES needs a grid of the behaviour space, which actions do not give
@@ -254,11 +266,10 @@ def run(
 ) -> None:
     """Runs the plan's unfinished entries in order until ``budget_s`` seconds have passed.
 
-    ``concurrent``: how many entries run at once, each from its own thread (its own program
-    and checkpoints). A latency-bound run (a one-parent algorithm: 200 rollouts a generation)
-    leaves the GPU idle while the host waits on MJX's solver loops, and a second run in
-    flight fills that time; a run that fills the GPU (K·2n = 1 000 rollouts × 6 seeds) gains
-    nothing from company.
+    ``concurrent``: how many entries (or groups) run at once, each from its own thread (its
+    own program and checkpoints). A latency-bound program leaves the GPU idle while the host
+    waits on MJX's solver loops, and a second one in flight fills that time; a run that fills
+    the GPU (K·2n = 1 000 rollouts × 6 seeds) gains nothing from company.
     """
     if concurrent < 1:
         raise ValueError(f"concurrent = {concurrent} is invalid: the number of runs at once, >= 1")

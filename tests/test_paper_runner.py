@@ -158,3 +158,20 @@ def test_a_group_runs_as_one_program_and_equals_its_runs_alone(tmp_path):
         assert one["metrics"] == two["metrics"] and one["archive"] == two["archive"], a.key
         assert two["config"]["fixed_lambda"] == dict(a.variant)["fixed_lambda"]
     assert not (root / "checkpoints" / "point_maze" / "t5").exists()
+
+
+def test_the_plan_runs_each_tasks_one_parent_pair_as_one_program(tmp_path):
+    from edocs_jax.multi import check_variants, program_algorithm
+
+    envs_with_pair = {e.env for e in paper.PLAN if e.algo in paper.ONE_PARENT}
+    assert {"antwall", "halfcheetah_fwdbwd", "hopper"} <= envs_with_pair
+    for env in envs_with_pair:
+        vanilla = next(e for e in paper.PLAN if e.env == env and e.algo == "vanilla_es")
+        group = paper.group_of(vanilla)
+        assert sorted(e.algo for e in group) == ["nsr_es", "vanilla_es"], env
+        configs = [paper.config_of(e, tmp_path) for e in group]
+        check_variants(configs)  # they differ in nothing but the hosted algorithm
+        assert program_algorithm(configs) == "nsr_es"
+    # The other runs of Figure 2 run alone.
+    assert [len(paper.group_of(e)) for e in paper.PLAN
+            if e.env == "antwall" and e.algo in ("edocs", "qd_rl") and not e.variant] == [1, 1]

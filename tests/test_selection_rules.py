@@ -151,7 +151,7 @@ def test_nsr_es_selection_frequencies_follow_novelty():
     others = np.array([[0.1, 0.0], [0.0, 0.1], [0.2, 0.2], [0.5, 0.5]], np.float32)
     log = common.log_add(common.log_init(12, 2), jnp.asarray(np.concatenate([agents, others])))
     population = common.Population(jnp.zeros((4, 3)), None, jnp.zeros(4), jnp.asarray(agents))
-    algo = nsr_es.NSRState(population, log)
+    algo = nsr_es.NSRState(population, log, nsr_es.RunData(jnp.float32(0.5), jnp.int32(4)))
     ctx = make_ctx(novelty_k=3)
     novelty = numpy_novelty(agents, np.concatenate([agents, others]), 3, exclude_self=True)
     expected = novelty / novelty.sum()
@@ -164,6 +164,13 @@ def test_nsr_es_selection_frequencies_follow_novelty():
     counts = np.bincount(np.asarray(chosen), minlength=4)
     expected = expected.astype(np.float64)
     assert chisquare(counts, expected / expected.sum() * draws).pvalue > 1e-3
+
+    # With two agents in play (run data), only they are drawn, in proportion to their novelty.
+    two = algo.replace(run=nsr_es.RunData(jnp.float32(0.5), jnp.int32(2)))
+    np.testing.assert_allclose(nsr_es.selection_probabilities(ctx, two), [*novelty[:2] / novelty[:2].sum(), 0, 0],
+                               rtol=1e-5)
+    one = algo.replace(run=nsr_es.RunData(jnp.float32(0.0), jnp.int32(1)))
+    np.testing.assert_array_equal(nsr_es.selection_probabilities(ctx, one), [1, 0, 0, 0])
 
 
 # -- ME-ES: alternating best quality and best novelty ---------------------------------

@@ -308,14 +308,14 @@ def test_vanilla_es_select_and_update_carry_the_parent_and_its_adam_state():
 # -- NSR-ES: the agents, the novelty archive A and the loop's archive ---------------------
 
 
-def nsr_state():
+def nsr_state(novelty_weight=0.5, agents=3):
     # Agents 0 and 1 share a behaviour, so with k = 1 their novelty (own entry skipped) is
     # 0 and agent 2 is drawn with probability 1.
     descriptors = jnp.asarray([[0.0, 0.0], [0.0, 0.0], [3.0, 4.0]])
     population = common.Population(jnp.arange(9.0).reshape(3, P), opt_states(3, 2), jnp.asarray([1.0, 2.0, 3.0]),
                                    descriptors)
     log = common.log_add(common.log_init(6, 2), descriptors)
-    return nsr_es.NSRState(population, log)
+    return nsr_es.NSRState(population, log, nsr_es.RunData(jnp.float32(novelty_weight), jnp.int32(agents)))
 
 
 def test_nsr_es_select_draws_the_novel_agent_with_its_own_adam_state():
@@ -329,6 +329,21 @@ def test_nsr_es_select_draws_the_novel_agent_with_its_own_adam_state():
         assert adam_counts(selection.opt_state).tolist() == [2]
         np.testing.assert_array_equal(selection.lambdas, [0.5])
         np.testing.assert_array_equal(selection.parent_rewards, [3.0])
+
+
+def test_nsr_es_as_vanilla_es_selects_agent_0_on_reward_alone():
+    # Vanilla ES's run data (w = 0, one agent in play): agent 0, though agent 2 is the novel one.
+    ctx = make_ctx(num_selected=3)
+    vanilla, nsr = (nsr_es.run_data(ctx.config.replace(algo=a)) for a in ("vanilla_es", "nsr_es"))
+    assert (float(vanilla.novelty_weight), int(vanilla.agents)) == (0.0, 1)
+    assert (float(nsr.novelty_weight), int(nsr.agents)) == (0.5, 3)
+    state = make_state(scene(), algo=nsr_state(novelty_weight=0.0, agents=1))
+    select = jax.jit(lambda key: nsr_es.select(ctx, state, key))
+    for seed in range(3):
+        selection = select(jax.random.key(seed))
+        assert selection.indices.tolist() == [0]
+        np.testing.assert_array_equal(selection.params, [[0.0, 1.0, 2.0]])
+        np.testing.assert_array_equal(selection.lambdas, [0.0])
 
 
 def test_nsr_es_update_replaces_the_parent_and_logs_the_offspring_behaviour():

@@ -71,3 +71,49 @@ def test_a_checkpoint_of_the_variants_resumes_them_and_refuses_other_arms(togeth
     swapped = [configs[0], configs[2], configs[1]]
     with pytest.raises(CheckpointError, match="arms"):
         train_variants(swapped, SEEDS, resume=True)
+
+
+# -- Vanilla ES in NSR-ES's program ----------------------------------------------------------
+
+ONE_PARENT = [Config(**TINY, algo="nsr_es"), Config(**TINY, algo="vanilla_es")]
+
+
+@pytest.fixture(scope="module")
+def one_parent():
+    return train_variants(ONE_PARENT, SEEDS)
+
+
+@pytest.mark.parametrize("variant", range(len(ONE_PARENT)))
+def test_vanilla_es_beside_nsr_es_in_one_program_equals_each_run_alone(one_parent, variant):
+    alone = train_seeds(ONE_PARENT[variant], SEEDS)
+    run = one_parent[variant]
+    assert run.config.algo == ONE_PARENT[variant].algo
+    assert run.metrics.keys() == alone.metrics.keys()
+    for name, rows in alone.metrics.items():
+        np.testing.assert_array_equal(run.metrics[name], rows, err_msg=name)
+    for x, y in zip(jax.tree.leaves(run.archive), jax.tree.leaves(alone.archive), strict=True):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_the_hosted_vanilla_es_runs_are_vanilla_es(one_parent):
+    nsr, vanilla = one_parent
+    # Vanilla ES: always agent 0, on reward alone; NSR-ES: agents drawn by novelty, w = 0.5.
+    assert np.all(vanilla.metrics["selected"] == 0) and np.all(vanilla.metrics["lambdas"] == 0.0)
+    assert np.all(nsr.metrics["lambdas"] == 0.5) and len(np.unique(nsr.metrics["selected"])) > 1
+    np.testing.assert_array_equal(np.asarray(vanilla.state.algo.run.agents), [1, 1])
+    # Its agents not in play never move: they still behave as they did at the warm-up, when
+    # their behaviours became the novelty archive's first entries.
+    algo, k = vanilla.state.algo, ONE_PARENT[1].num_selected
+    np.testing.assert_array_equal(
+        np.asarray(algo.population.descriptors[:, 1:]), np.asarray(algo.novelty_archive.descriptors[:, 1:k])
+    )
+    moved = np.asarray(algo.population.descriptors[:, 0]) != np.asarray(algo.novelty_archive.descriptors[:, 0])
+    assert moved.any()
+
+
+def test_only_a_hosted_algorithm_shares_a_program():
+    with pytest.raises(ValueError, match="edocs, vanilla_es cannot run in one program; algorithms that can: "
+                                         "nsr_es with vanilla_es"):
+        train_variants([Config(**TINY), Config(**TINY, algo="vanilla_es")], SEEDS)
+    with pytest.raises(ValueError, match="config 1 differs from config 0 in sigma"):
+        train_variants([ONE_PARENT[0], ONE_PARENT[1].replace(sigma=0.1)], SEEDS)

@@ -17,6 +17,11 @@ An :class:`Algorithm` is a NamedTuple of small pure functions, in the manner of 
 - ``insert(ctx, state, policies) -> LoopState``: how evaluated policies (the warm-up's)
   enter the archive, or None for §3.1's rule (``edocs_jax.loop.insert_archive``). Grid
   algorithms (CVT-ES, ME-ES) keep their grid in the archive's slots and insert by cell.
+- ``run_data(config)``: what sets one run of this program apart as data of its state (a
+  pytree of arrays), or None for nothing; ``init`` then takes it as a fifth argument, so
+  that ``edocs_jax.multi.train_variants`` can vmap runs with different data in one program.
+- ``hosts``: the names of other algorithms that are this one with other ``run_data`` (NSR-ES
+  hosts Vanilla ES: novelty weight 0, one agent), whose runs can share its program.
 
 Its ``name`` and its ``ablations`` (the config fields of the paper's ablations, Appendix
 A.2, that it honours: ``"fixed_lambda"``, ``"clustering"``) are listed in
@@ -61,6 +66,8 @@ class Algorithm(NamedTuple):
     diversity: Callable[..., Any] | None = None
     insert: Callable[..., Any] | None = None
     scale_gradients: Callable[..., Any] | None = None
+    run_data: Callable[[Any], Any] | None = None
+    hosts: tuple[str, ...] = ()
 
     @property
     def ablations(self) -> tuple[str, ...]:

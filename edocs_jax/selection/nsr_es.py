@@ -15,6 +15,15 @@ ones) persists through the run, each with its own Adam state. Every iteration:
   added to A. A holds the initial agents' behaviours and every updated agent's, never
   dropping one (its capacity is K + the run's number of iterations).
 
+Vanilla ES is the case w = 0 with one agent in play: the first agent, always selected, on
+reward alone. So the novelty weight and the agents in play are data of the state
+(:func:`run_data`), not of the program, and ``edocs_jax.multi.train_variants`` runs Vanilla
+ES's seeds beside NSR-ES's in this one program (the one-parent runs are latency-bound, so a
+wider batch of rollouts costs little more than one). Each such Vanilla ES run equals its run
+alone (``vanilla_es``'s own program), as ``tests/test_variants.py`` checks: its agent 0 is
+Vanilla ES's one agent, updated the same way, and w = 0 leaves only the reward's ranks in
+the ES objective.
+
 One iteration here is T' ES generations of the selected agent, as for every algorithm in
 this loop (the original re-selects an agent after every generation). NSR-ES reproduces one
 policy per iteration, so it runs K times as many iterations as EDO-CS for the same budget
@@ -23,6 +32,8 @@ policy per iteration, so it runs K times as many iterations as EDO-CS for the sa
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import flax.struct
 import jax
@@ -37,27 +48,46 @@ NOVELTY_WEIGHT = 0.5  # w of NSR-ES: the reward and novelty ranks averaged
 
 
 @flax.struct.dataclass
+class RunData:
+    """What sets a run of this program apart, as data: NSR-ES (w = 0.5, K agents) or Vanilla
+    ES (w = 0, one agent)."""
+
+    novelty_weight: jax.Array  # () w
+    agents: jax.Array  # () int: the first ``agents`` of the K agents are in play
+
+
+def run_data(config: Any) -> RunData:
+    """The run's data for ``config.algo``: ``nsr_es``, or ``vanilla_es`` run in this program."""
+    if config.algo == "vanilla_es":
+        return RunData(jnp.zeros((), jnp.float32), jnp.ones((), jnp.int32))
+    return RunData(jnp.full((), NOVELTY_WEIGHT, jnp.float32), jnp.full((), config.num_selected, jnp.int32))
+
+
+@flax.struct.dataclass
 class NSRState:
     population: common.Population  # the K agents
     novelty_archive: common.BehaviourLog  # A
+    run: RunData
 
 
-def init(ctx: Context, state: LoopState, warm: Offspring, key: jax.Array) -> NSRState:
+def init(ctx: Context, state: LoopState, warm: Offspring, key: jax.Array, data: RunData) -> NSRState:
     k = ctx.config.num_selected
     population = common.population_from(ctx, warm, k)
     log = common.log_init(k + ctx.num_iterations, ctx.descriptor_size)
-    return NSRState(population, common.log_add(log, population.descriptors))
+    return NSRState(population, common.log_add(log, population.descriptors), data)
 
 
 def selection_probabilities(ctx: Context, algo: NSRState) -> jax.Array:
-    """(K,) P(m) ∝ novelty of agent m against the novelty archive (uniform if all are 0)."""
+    """(K,) P(m) ∝ novelty of agent m against the novelty archive, over the agents in play
+    (uniform over them if all their novelties are 0; 0 for the others)."""
     log = algo.novelty_archive
     novelty = archive_lib.novelty(
         algo.population.descriptors, log.descriptors, log.valid, ctx.config.novelty_k, exclude_self=True
     )
-    novelty = jnp.where(jnp.isfinite(novelty), jnp.maximum(novelty, 0.0), 0.0)
+    in_play = jnp.arange(novelty.shape[0]) < algo.run.agents
+    novelty = jnp.where(in_play & jnp.isfinite(novelty), jnp.maximum(novelty, 0.0), 0.0)
     total = jnp.sum(novelty)
-    uniform = jnp.full_like(novelty, 1.0 / novelty.shape[0])
+    uniform = jnp.where(in_play, 1.0 / algo.run.agents.astype(novelty.dtype), 0.0)
     return jnp.where(total > 0, novelty / jnp.where(total > 0, total, 1.0), uniform)
 
 
@@ -65,7 +95,7 @@ def select(ctx: Context, state: LoopState, key: jax.Array) -> Selection:
     algo = state.algo
     probabilities = selection_probabilities(ctx, algo)
     agent = jax.random.choice(key, probabilities.shape[0], (1,), p=probabilities)
-    return common.population_selection(algo.population, agent, jnp.full((1,), NOVELTY_WEIGHT))
+    return common.population_selection(algo.population, agent, jnp.full((1,), algo.run.novelty_weight))
 
 
 def diversity(ctx: Context, state: LoopState, selection: Selection, descriptors: jax.Array) -> jax.Array:
@@ -81,9 +111,16 @@ def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offs
     population = common.replace_agents(algo.population, selection.indices, offspring)
     log = common.log_add(algo.novelty_archive, offspring.descriptors, common.finite_offspring(offspring))
     state = insert_archive(ctx, state, offspring)
-    return state.replace(algo=NSRState(population, log))
+    return state.replace(algo=NSRState(population, log, algo.run))
 
 
 ALGORITHM = Algorithm(
-    name="nsr_es", num_parents=one_parent, init=init, select=select, update=update, diversity=diversity
+    name="nsr_es",
+    num_parents=one_parent,
+    init=init,
+    select=select,
+    update=update,
+    diversity=diversity,
+    run_data=run_data,
+    hosts=("vanilla_es",),
 )
