@@ -5,7 +5,10 @@ Most of the suite's time is XLA compiling small programs, so:
 - XLA's CPU backend optimises less (``--xla_backend_optimization_level=1``): about half the
   compile time of the point-maze trainer, loops as fast (level 0 would compile faster still
   but run loops 3-4x slower), and the same results up to the last float bits (every
-  comparison in the tests is between runs under the same flags);
+  comparison in the tests is between runs under the same flags); and it emits fusions the
+  older way (``--xla_cpu_use_fusion_emitters=false``): the point-maze trainer's loop compiles
+  in about 0.75 of the time and runs in about 1.1 (jax 0.10.2, 2 cores), and most tests
+  compile more than they run;
 - JAX's persistent compilation cache is on for the session, in ``.pytest_cache/jax`` (git
   ignores it): a program compiled by one test (or one xdist worker) is loaded by the next
   test that builds the same one, and a second session starts warm. Set
@@ -21,7 +24,7 @@ import pytest
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ["XLA_FLAGS"] = " ".join(
-    [os.environ.get("XLA_FLAGS", ""), "--xla_backend_optimization_level=1"]
+    [os.environ.get("XLA_FLAGS", ""), "--xla_backend_optimization_level=1", "--xla_cpu_use_fusion_emitters=false"]
 ).strip()
 _default_cache = Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax"
 _cache = os.environ.get("EDOCS_TEST_COMPILATION_CACHE", str(_default_cache))

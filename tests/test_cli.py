@@ -90,6 +90,7 @@ def test_paper_flag_is_config_paper_with_flags_overriding(monkeypatch):
     assert config == Config(env="hopper")
 
 
+@pytest.mark.slow  # CI runs it (.ci/run)
 def test_the_main_job_says_what_each_algorithm_reached_and_never_overwrites(tmp_path, capsys):
     argv = ["--results-dir", str(tmp_path), *TINY_FLAGS]
     out = cli.main(argv)
@@ -117,6 +118,7 @@ def test_the_main_job_says_what_each_algorithm_reached_and_never_overwrites(tmp_
     np.testing.assert_array_equal(json.loads((out / "metrics.json").read_text())["best_reward"], final["best_reward"])
 
 
+@pytest.mark.slow  # CI runs it (.ci/run)
 def test_nothing_scary_on_the_screen():
     """MuJoCo's Warp import lines and Brax's maintenance warning stay off the screen, unless
     Warp is asked for."""

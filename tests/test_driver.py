@@ -157,8 +157,14 @@ def test_a_second_signal_stops_at_once_without_saving(tmp_path):
 
 
 def test_without_a_checkpoint_folder_ctrl_c_is_the_usual_keyboard_interrupt():
-    with pytest.raises(KeyboardInterrupt) as stop:
-        edocs_jax.train(Config(**TINY), on_chunk=send(signal.SIGINT))
+    # Python's own handler, whatever an earlier test in this worker left in place: the run
+    # must leave it alone.
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with pytest.raises(KeyboardInterrupt) as stop:
+            edocs_jax.train(Config(**TINY), on_chunk=send(signal.SIGINT))
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert type(stop.value) is KeyboardInterrupt  # at once, from Python's own handler
 
 
@@ -193,6 +199,7 @@ def results_of(folder):
     return json.loads((folder / "metrics.json").read_text()), archive
 
 
+@pytest.mark.slow  # CI runs it (.ci/run)
 def test_ctrl_c_on_the_command_line_saves_and_the_printed_command_resumes(tmp_path, capsys):
     # Checkpoints every chunk: the first comes early, and the saves leave time to stop it before the end.
     argv = ["--results-dir", str(tmp_path / "stopped"), *FLAGS, "--checkpoint-every", "2"]

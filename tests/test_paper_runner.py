@@ -25,6 +25,7 @@ PLAN = (paper.Entry("point_maze", "edocs", figure="test"), paper.Entry("point_ma
 SEEDS = (3, 4)
 
 
+@pytest.mark.slow  # CI runs it (.ci/run)
 def test_a_stopped_run_resumes_to_the_uninterrupted_result(tmp_path):
     whole, pieces = tmp_path / "whole", tmp_path / "pieces"
     entry = PLAN[0]
@@ -59,6 +60,7 @@ def test_a_stopped_run_resumes_to_the_uninterrupted_result(tmp_path):
     assert paper.state_of(entry, pieces)[0] == "done"
 
 
+@pytest.mark.slow  # CI runs it (.ci/run)
 def test_partial_runs_travel_packed_to_a_fresh_checkout(tmp_path):
     here, fresh = tmp_path / "here", tmp_path / "fresh"
     entry = PLAN[1]
@@ -72,6 +74,7 @@ def test_partial_runs_travel_packed_to_a_fresh_checkout(tmp_path):
     assert paper.pack(fresh) is None and not (fresh / paper.PARTIAL).exists()
 
 
+@pytest.mark.slow  # CI runs it (.ci/run)
 def test_a_record_holds_the_budget_archive_and_best_policies(tmp_path):
     paper.run(3600, seeds=SEEDS, root=tmp_path, plan=PLAN, overrides=TINY, start_margin_s=0)
     records = paper_report.finished(tmp_path, PLAN)
@@ -117,6 +120,7 @@ def test_the_antwall_table_counts_seeds_past_the_wall_and_names_what_is_owed():
     assert "| 0.5 | owed |" in paper_report.table5(records)
 
 
+@pytest.mark.slow  # CI runs it (.ci/run)
 def test_runs_made_at_once_equal_runs_made_one_after_the_other(tmp_path):
     one, two = tmp_path / "one", tmp_path / "two"
     paper.run(3600, seeds=SEEDS, root=one, plan=PLAN, overrides=TINY)
@@ -136,6 +140,7 @@ def test_help_is_plain_words(script, capsys):
     assert "usage: python experiments/" in text and "`" not in text and ":func:" not in text
 
 
+@pytest.mark.slow  # CI runs it (.ci/run)
 def test_a_group_runs_as_one_program_and_equals_its_runs_alone(tmp_path):
     """Table 5's two fixed-λ runs are one program (Entry.together); stopped after a chunk and
     resumed, each run's record equals its run made alone."""

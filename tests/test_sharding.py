@@ -1,6 +1,6 @@
 """Several devices (``edocs_jax.sharding``): the perturbation batch split over a mesh.
 
-The multi-device checks run in a subprocess with four forced host devices
+The multi-device checks (marked slow; CI runs them) run in a subprocess with four forced host devices
 (``XLA_FLAGS=--xla_force_host_platform_device_count=4``), since the flag must be set
 before JAX starts and this process has started it already. That subprocess trains the
 same tiny config on one device and on four and compares the archives, checks the
@@ -183,8 +183,9 @@ def four_devices(tmp_path_factory):
     env = dict(os.environ)
     env.update(
         JAX_PLATFORMS="cpu",
-        XLA_FLAGS=f"--xla_force_host_platform_device_count=4 --xla_dump_to={dump} --xla_dump_hlo_as_text "
-        "--xla_dump_hlo_module_re=.*chunk.*",
+        # The test session's flags (tests/conftest.py) too, for its compile times.
+        XLA_FLAGS=f"{env.get('XLA_FLAGS', '')} --xla_force_host_platform_device_count=4 --xla_dump_to={dump} "
+        "--xla_dump_hlo_as_text --xla_dump_hlo_module_re=.*chunk.*",
         PYTHONPATH=os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")]),
     )
     env.pop("EDOCS_DISTRIBUTED", None)
@@ -202,6 +203,7 @@ def four_devices(tmp_path_factory):
     return json.loads(lines[-1][len("RESULT ") :])
 
 
+@pytest.mark.slow  # CI runs it (.ci/run)
 def test_four_devices_give_the_one_device_archive(four_devices):
     r = four_devices
     assert r["device_count"] == 4
@@ -213,6 +215,7 @@ def test_four_devices_give_the_one_device_archive(four_devices):
     assert r["state_replicated"]  # archive, bandit, selection: a whole copy on every device
 
 
+@pytest.mark.slow  # CI runs it (.ci/run)
 def test_the_rollout_batch_is_split_over_the_four_devices(four_devices):
     r = four_devices
     batch, p = r["batch"], r["num_params"]
@@ -233,6 +236,7 @@ def test_the_rollout_batch_is_split_over_the_four_devices(four_devices):
     assert r["probe_matches_es_perturb"]
 
 
+@pytest.mark.slow  # CI runs it (.ci/run)
 def test_only_returns_and_behaviours_cross_devices(four_devices):
     r = four_devices
     batch, p = r["batch"], r["num_params"]
@@ -245,6 +249,7 @@ def test_only_returns_and_behaviours_cross_devices(four_devices):
             assert math.prod(shape) <= 2 * batch, c  # the batch's returns and behaviours, or a few sums
 
 
+@pytest.mark.slow  # CI runs it (.ci/run)
 def test_device_counts_that_do_not_fit_are_refused_with_the_valid_values(four_devices):
     errors = four_devices["errors"]
     assert "Config.devices = 3" in errors["3"] and "do not divide the batch of 16" in errors["3"]

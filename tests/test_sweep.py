@@ -102,6 +102,7 @@ class Killed(Exception):
     pass
 
 
+@pytest.mark.slow  # CI runs it (.ci/run)
 def test_a_killed_run_continues_from_its_checkpoint_with_the_same_result(tmp_path, monkeypatch, capsys):
     from edocs_jax import checkpoint
 

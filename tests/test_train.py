@@ -267,11 +267,13 @@ def closest_goal_distances(algo: str) -> np.ndarray:
     return runs.metrics["archive_min_goal_distance"][:, -1]
 
 
+@pytest.mark.slow  # CI runs it (.ci/run)
 def test_edocs_escapes_the_deceptive_maze_in_most_seeds():
     distance = closest_goal_distances("edocs")
     assert np.sum(distance < envs.make("point_maze").goal_radius) >= 6, distance
 
 
+@pytest.mark.slow  # CI runs it (.ci/run)
 def test_vanilla_es_stays_trapped_in_the_deceptive_maze_in_most_seeds():
     distance = closest_goal_distances("vanilla_es")
     assert np.sum(distance < envs.make("point_maze").goal_radius) <= 2, distance

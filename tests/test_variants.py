@@ -58,6 +58,7 @@ def test_configs_differing_in_more_than_data_are_refused():
         train_variants([], SEEDS)
 
 
+@pytest.mark.slow  # CI runs it (.ci/run)
 def test_a_checkpoint_of_the_variants_resumes_them_and_refuses_other_arms(together, tmp_path):
     configs = [c.replace(checkpoint_dir=str(tmp_path / "ck"), checkpoint_every=2, log_every=2) for c in CONFIGS]
     stopped = train_variants(configs, SEEDS, on_chunk=lambda done, state: done >= 2)

@@ -1,0 +1,68 @@
+"""The timings README.md quotes, measured and written to a JSON file beside this script.
+
+    .venv/bin/python experiments/readme_timings.py --out experiments/readme_timings_cpu.json [--tests]
+
+- ``main_job_s``: the main job (``python -m edocs_jax``: EDO-CS, then Vanilla ES at the same
+  budget, on the deceptive point maze), wall seconds of the whole process;
+- ``cache``: the point maze's EDO-CS run of 30 iterations at n = 100 pairs, twice in fresh
+  processes sharing a new persistent compilation cache: the first fills it, the second reads it;
+- ``tests_s`` (with ``--tests``): the README's test command's pytest run (``-n 2``) with an empty
+  compilation cache, as in a fresh clone, wall seconds, and pytest's summary line.
+
+Every run writes into a temporary folder; the numbers hold for the machine that ran them
+(``meta``: its CPU count and the date).
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CACHE_RUN = ["--env", "point_maze", "--num-generations", "1500", "--num-pairs", "100", "--compare", "none"]
+
+
+def timed_run(args: list[str], env: dict[str, str], cwd: Path) -> float:
+    start = time.perf_counter()
+    subprocess.run([sys.executable, *args], cwd=cwd, env=env, check=True, capture_output=True)
+    return time.perf_counter() - start
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python experiments/readme_timings.py", description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, required=True, help="the JSON file to write")
+    parser.add_argument("--tests", action="store_true", help="also time the test command's pytest run")
+    args = parser.parse_args(argv)
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    env.pop("JAX_COMPILATION_CACHE_DIR", None)
+    meta = {"date": datetime.date.today().isoformat(), "cpus": os.cpu_count(), "python": sys.version.split()[0]}
+    out: dict = {"meta": meta}
+    with tempfile.TemporaryDirectory() as tmp:
+        out["main_job_s"] = timed_run(["-m", "edocs_jax", "--results-dir", f"{tmp}/main"], env, Path(tmp))
+        cached = {**env, "JAX_COMPILATION_CACHE_DIR": f"{tmp}/cache"}
+        out["cache"] = {
+            "command": "python -m edocs_jax " + " ".join(CACHE_RUN),
+            "first_s": timed_run(["-m", "edocs_jax", *CACHE_RUN, "--results-dir", f"{tmp}/c1"], cached, Path(tmp)),
+            "second_s": timed_run(["-m", "edocs_jax", *CACHE_RUN, "--results-dir", f"{tmp}/c2"], cached, Path(tmp)),
+        }
+        if args.tests:
+            # A fresh clone's run: the tests' compilation cache starts empty.
+            fresh = {**env, "EDOCS_TEST_COMPILATION_CACHE": f"{tmp}/test-cache"}
+            start = time.perf_counter()
+            tests = subprocess.run([sys.executable, "-m", "pytest", "-n", "2", "-q", "-p", "no:cacheprovider"],
+                                   cwd=ROOT, env=fresh, check=False, capture_output=True, text=True)
+            out["tests_s"] = time.perf_counter() - start
+            out["tests_summary"] = tests.stdout.strip().splitlines()[-1] if tests.stdout.strip() else ""
+    args.out.write_text(json.dumps(out, indent=1) + "\n")
+    print(json.dumps(out, indent=1))
+
+
+if __name__ == "__main__":
+    main()
