@@ -3,7 +3,9 @@
 ``train(Config(...))`` runs an algorithm of :data:`ALGORITHMS` on an env of
 ``edocs_jax.envs.names()`` and returns a :class:`TrainResult`; :func:`train_seeds` runs
 several seeds vmapped in one compiled program, and :func:`train_variants` several configs
-that differ only in data (Table 5's fixed λ) times several seeds in one program. The
+that differ only in data (Table 5's fixed λ; Vanilla ES beside NSR-ES) times several seeds
+in one program. A run stopped by Ctrl-C or SIGTERM raises :class:`RunInterrupted` after
+saving its checkpoint. The
 building blocks are public for users who compose their own algorithm: :func:`kmeans`, the
 archive (:mod:`archive`), the UCB bandit (:mod:`bandit`) and the ES step (:mod:`es`).
 """
@@ -41,12 +43,13 @@ from edocs_jax.config import Config
 from edocs_jax.kmeans import kmeans
 from edocs_jax.multi import SeedsResult, train_seeds, train_variants
 from edocs_jax.selection import ALGORITHMS, Algorithm
-from edocs_jax.train import TrainResult, train
+from edocs_jax.train import RunInterrupted, TrainResult, train
 
 __all__ = [
     "ALGORITHMS",
     "Algorithm",
     "Config",
+    "RunInterrupted",
     "SeedsResult",
     "TrainResult",
     "archive",
