@@ -122,11 +122,7 @@ def train_seeds(
         seeds=seeds,
         metrics={k: np.swapaxes(v, 0, 1).copy() for k, v in run.metrics.items()},
         archive=jax.device_get(run.state.archive),
-        state=run.state,
-        config=run.config,
-        timings=run.timings,
-        resumed_from=run.resumed_from,
-        finished=run.finished,
+        **run.outcome(),
     )
 
 

@@ -220,15 +220,7 @@ def train(
     """
 
     run = drive(config, env, resume, None, on_chunk=on_chunk, progress=progress)
-    return TrainResult(
-        archive=jax.device_get(run.state.archive),
-        metrics=run.metrics,
-        state=run.state,
-        config=run.config,
-        timings=run.timings,
-        resumed_from=run.resumed_from,
-        finished=run.finished,
-    )
+    return TrainResult(archive=jax.device_get(run.state.archive), metrics=run.metrics, **run.outcome())
 
 
 def check_resume(config: Config, resume: bool | str) -> None:
@@ -477,6 +469,11 @@ class Driven:
     timings: dict[str, float]
     resumed_from: int | None
     finished: bool
+
+    def outcome(self) -> dict[str, Any]:
+        """The fields every result class takes as they are: state, config, timings, resumed_from, finished."""
+        return {"state": self.state, "config": self.config, "timings": self.timings,
+                "resumed_from": self.resumed_from, "finished": self.finished}
 
 
 def iterations_done(state: LoopState, seeds_axis: bool) -> int:

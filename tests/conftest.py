@@ -14,7 +14,11 @@ Most of the suite's time is XLA compiling small programs, so:
   test that builds the same one, and a second session starts warm. Set
   ``EDOCS_TEST_COMPILATION_CACHE`` to another folder, or to "" for none.
 
-Subprocesses started by tests inherit both through the environment.
+Subprocesses started by tests inherit both through the environment. The deceptive-maze
+tests run under the user's own flags instead (``EDOCS_USER_XLA_FLAGS``, in a subprocess):
+their claim is a count of seeds, and the last float bits that these flags change send single
+seeds elsewhere (with the fusion-emitter flag, 5 of 8 EDO-CS seeds escape, against 7 of 8
+under XLA's defaults and under level 1 alone).
 """
 
 import os
@@ -23,6 +27,8 @@ from pathlib import Path
 import pytest
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# The user's own flags, for the tests that check what a user's run does (the deceptive maze).
+os.environ.setdefault("EDOCS_USER_XLA_FLAGS", os.environ.get("XLA_FLAGS", ""))
 os.environ["XLA_FLAGS"] = " ".join(
     [os.environ.get("XLA_FLAGS", ""), "--xla_backend_optimization_level=1", "--xla_cpu_use_fusion_emitters=false"]
 ).strip()

@@ -203,6 +203,7 @@ CHILD = textwrap.dedent(
 )
 
 
+@pytest.mark.slow  # CI runs it (.ci/run)
 def test_a_run_killed_mid_way_resumes_from_its_last_checkpoint(reference, compilation_cache, tmp_path):
     every = 4
     options = {**TINY, "quiet": False, "checkpoint_dir": str(tmp_path / "ck"), "checkpoint_every": every,
