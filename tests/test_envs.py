@@ -43,7 +43,7 @@ PAPER_ENVS = (
 )
 STEPS = 40  # steps of every short run
 RANDOM_ROWS = 2  # rows of random actions from env.reset in every run
-FAST_RUNS = ("antwall", "halfcheetah_fwdbwd")  # the physics runs of the default suite
+FAST_RUNS = ("antwall",)  # the physics run of the default suite; CI runs HalfCheetahFwdBwd's too (.ci/run)
 
 # AntWall shoves: (x, y, vx) of a torso dropped from z = 1.5 m, legs limp (zero actions).
 SHOVES = ((2.5, 0.0, 10.0), (2.5, 1.0, 10.0), (2.5, -1.0, 10.0), (2.5, 1.7, 10.0), (2.5, 4.0, 10.0))

@@ -601,6 +601,7 @@ def test_train_seeds_refuses_other_seeds_a_full_folder_and_a_single_run_checkpoi
 # -- checkpoints of older versions ------------------------------------------------------------
 
 
+@pytest.mark.slow  # CI runs it (.ci/run)
 def test_a_checkpoint_of_the_older_metric_names_resumes_under_the_new_ones(reference, tmp_path, monkeypatch):
     """Before the task scores were reported two ways, a checkpoint held the archive's extreme
     of a score x as ``best_x``: it resumes with those rows as ``archive_<r>_x``, and
