@@ -149,12 +149,12 @@ def program_algorithm(configs: Sequence[Config]) -> str:
     )
 
 
-def check_variants(configs: Sequence[Config]) -> None:
+def check_variants(configs: Sequence[Config]) -> str:
     """Refuses configs that differ in anything but :data:`VARIANT_FIELDS` and a hosted
-    ``algo``, naming the fields."""
+    ``algo``, naming the fields; returns the algorithm whose program runs them all."""
     if not configs:
         raise ValueError("train_variants needs at least one config")
-    program_algorithm(configs)
+    host = program_algorithm(configs)
     unset = {name: None for name in VARIANT_FIELDS}
     unset["seed"] = 0  # the seeds are train_variants' own argument
     unset["algo"] = configs[0].algo  # checked by program_algorithm
@@ -172,6 +172,7 @@ def check_variants(configs: Sequence[Config]) -> None:
             "train_variants of several configs writes no metrics_path or tensorboard_dir streams (their lines "
             "and folders are per seed, and seeds repeat across the configs); set both to None and read the results"
         )
+    return host
 
 
 def train_variants(
@@ -201,13 +202,12 @@ def train_variants(
     Returns one :class:`SeedsResult` per config, in order.
     """
     configs = list(configs)
-    check_variants(configs)
+    host = check_variants(configs)
     seeds = tuple(int(s) for s in seeds)
     if not seeds:
         raise ValueError("train_variants needs at least one seed")
     runs = [(config, seed) for config in configs for seed in seeds]
     arms = [bandit_arms(config) for config, _ in runs]
-    host = program_algorithm(configs)
     algos = None if all(config.algo == host for config in configs) else [config.algo for config, _ in runs]
     run = drive(
         configs[0].replace(algo=host, **{name: None for name in VARIANT_FIELDS}), env, resume,
@@ -222,11 +222,13 @@ def train_variants(
                 seeds=seeds,
                 metrics={k: np.swapaxes(x, 0, 1)[rows].copy() for k, x in run.metrics.items()},
                 archive=jax.device_get(jax.tree.map(pick, run.state.archive)),
-                state=jax.tree.map(pick, run.state),
-                config=run.config.replace(algo=config.algo, **{name: getattr(config, name) for name in VARIANT_FIELDS}),
-                timings=run.timings,
-                resumed_from=run.resumed_from,
-                finished=run.finished,
+                **{
+                    **run.outcome(),
+                    "state": jax.tree.map(pick, run.state),
+                    "config": run.config.replace(
+                        algo=config.algo, **{name: getattr(config, name) for name in VARIANT_FIELDS}
+                    ),
+                },
             )
         )
     return results

@@ -12,13 +12,12 @@ devices, never a vector of P parameters.
 import json
 import math
 import os
-import subprocess
-import sys
 import textwrap
 from pathlib import Path
 
 import jax
 import pytest
+from result_script import run_result_script
 
 from edocs_jax import Config, sharding
 from edocs_jax.train import build
@@ -190,17 +189,7 @@ def four_devices(tmp_path_factory):
     )
     env.pop("EDOCS_DISTRIBUTED", None)
     env.pop("JAX_COORDINATOR_ADDRESS", None)
-    proc = subprocess.run(
-        [sys.executable, "-c", SCRIPT, json.dumps(TINY), str(dump)],
-        env=env,
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    lines = [line for line in proc.stdout.splitlines() if line.startswith("RESULT ")]
-    assert proc.returncode == 0 and lines, proc.stderr[-4000:]
-    return json.loads(lines[-1][len("RESULT ") :])
+    return run_result_script(SCRIPT, [json.dumps(TINY), str(dump)], env, ROOT, timeout=300)
 
 
 @pytest.mark.slow  # CI runs it (.ci/run)

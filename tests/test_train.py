@@ -3,14 +3,13 @@ reproducibility, and the env contract."""
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from result_script import run_result_script
 
 import edocs_jax
 from edocs_jax import Config, envs
@@ -283,11 +282,8 @@ def closest_goal_distances(algo: str, tmp_path: Path) -> np.ndarray:
     compile-speed flags (tests/conftest.py says why)."""
     environment = {**os.environ, "XLA_FLAGS": os.environ.get("EDOCS_USER_XLA_FLAGS", ""),
                    "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
-    proc = subprocess.run([sys.executable, "-c", MAZE_RUN, json.dumps([MAZE_BUDGET, MAZE_SEEDS, algo])],
-                          env=environment, cwd=tmp_path, capture_output=True, text=True, timeout=1200)
-    lines = [line for line in proc.stdout.splitlines() if line.startswith("RESULT ")]
-    assert proc.returncode == 0 and lines, proc.stderr[-4000:]
-    result = json.loads(lines[-1][len("RESULT "):])
+    result = run_result_script(MAZE_RUN, [json.dumps([MAZE_BUDGET, MAZE_SEEDS, algo])], environment, tmp_path,
+                               timeout=1200)
     # Sample-fair: every algorithm spends the same perturbation episodes (T · 2n), plus its
     # offspring's evaluation episodes (under 5 % more).
     perturbation_episodes = MAZE_BUDGET["num_generations"] * 2 * MAZE_BUDGET["num_pairs"]
