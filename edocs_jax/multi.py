@@ -9,10 +9,9 @@ equals ``train(config.replace(seed=seeds[i]))`` up to floating-point reassociati
 the batched kernels.
 
 Every seed runs the same number of iterations (the budget is static), so the chunks stay
-in step. Under vmap the chunk's ``lax.cond`` that skips iterations past the budget has a
-batched predicate and so computes both branches: a skipped iteration would cost a whole
-one. The chunk length is therefore the largest divisor of the number of iterations not
-above ``config.log_every``, so that no chunk reaches past the budget. Rollouts of all
+in step, and the chunk's skip of the iterations past the budget reads the first seed's count
+(:func:`edocs_jax.train.make_chunk` with ``seeds_axis``): a skipped iteration costs nothing,
+so a run's chunks are ``config.log_every`` long whatever its number of iterations. Rollouts of all
 seeds share one vmap: on an accelerator this widens the batch from K·2n episodes to
 seeds·K·2n, which is what fills it.
 
@@ -41,7 +40,6 @@ from edocs_jax.loop import LoopState
 from edocs_jax.train import (  # the host loop of every run (edocs_jax.train.drive) and its pieces
     RunInterrupted,
     TrainResult,
-    chunk_length,
     drive,
     seeds_signature,
 )
@@ -53,9 +51,8 @@ class SeedsResult:
 
     ``metrics``: a dict of arrays (S, iterations, ...); ``archive``: the final archives
     (NumPy, stacked); ``state``: the final loop states (device arrays, stacked);
-    ``config``: the resolved config (its ``seed`` is the first seed's, its ``log_every``
-    the chunk length used); ``timings``: warm-up, compile, loop and checkpoint seconds for
-    the whole batch.
+    ``config``: the resolved config (its ``seed`` is the first seed's); ``timings``: warm-up,
+    compile, loop and checkpoint seconds for the whole batch.
     """
 
     seeds: tuple[int, ...]
@@ -102,10 +99,10 @@ def train_seeds(
     the same seeds.
 
     ``on_chunk(done, state)``, if given, is called after every compiled chunk with the
-    iterations done so far and the stacked loop state; when it returns True the run stops
-    there, a checkpoint is saved (with ``checkpoint_dir``), and the result holds the
-    iterations done (``finished`` False): how a caller with a wall-clock budget stops a
-    run that a later call resumes. ``progress(latest)``: called after every chunk with the
+    iterations done so far and the stacked loop state (valid during the call only); when it
+    returns True the run stops there, a checkpoint is saved (with ``checkpoint_dir``), and
+    the result holds the iterations done (``finished`` False): how a caller with a
+    wall-clock budget stops a run that a later call resumes. ``progress(latest)``: called after every chunk with the
     latest metrics row, each value (S, ...) over the seeds.
 
     The outputs are :func:`edocs_jax.train`'s: ``metrics_path`` gets a line per iteration
@@ -238,7 +235,6 @@ __all__ = [
     "VARIANT_FIELDS",
     "RunInterrupted",
     "SeedsResult",
-    "chunk_length",
     "drive",
     "program_algorithm",
     "seeds_signature",

@@ -58,7 +58,9 @@ class TrainResult:
     iteration. ``state``: the final loop state (device arrays). ``config``: the config
     with the env's defaults filled in. ``resumed_from``: the iteration of the checkpoint
     the run continued from (None for a run from the start). ``timings``: seconds to build,
-    warm up or restore, reach the compiled loop, run the first chunk and the loop, and save.
+    warm up or restore, reach the compiled loop, run the first chunk and the loop, and save;
+    ``host_gap_s``: the loop's seconds between a chunk's end and the next chunk's dispatch,
+    when the device waits for the host.
     """
 
     archive: Archive
@@ -158,29 +160,36 @@ def build(config: Config, env: Any = None, num_seeds: int = 1) -> tuple[Context,
     return ctx, algorithm
 
 
-def make_chunk(ctx: Context, algorithm: selection.Algorithm) -> Callable[[LoopState], tuple[LoopState, dict]]:
-    """A pure function running ``log_every`` iterations (those past the budget skipped)."""
+def make_chunk(
+    ctx: Context, algorithm: selection.Algorithm, seeds_axis: bool = False
+) -> Callable[[LoopState], tuple[LoopState, dict]]:
+    """A pure function running ``log_every`` iterations (those past the budget skipped).
+
+    ``seeds_axis``: the state carries a leading axis of seeds run side by side
+    (:func:`edocs_jax.multi.train_seeds`); the iteration is vmapped over it inside the scan,
+    and the skip's predicate is the first seed's iteration count (all seeds run in step).
+    So the predicate stays unbatched and an iteration past the budget computes nothing,
+    where a ``lax.cond`` under ``vmap`` would compute both branches. The metrics come back
+    as (seeds, log_every, ...), the layout of the one-seed chunk vmapped.
+    """
+    one = lambda state: iteration(ctx, algorithm, state)  # noqa: E731
 
     # Jitted so that it is traced once: the shapes of its metrics (for the skipped
     # iterations' zeros) come from the same trace as the scan's body, which otherwise
     # doubles the time to trace a chunk (most of the MJX tasks' time before compiling).
-    @jax.jit
-    def step(state: LoopState, _):
-        return iteration(ctx, algorithm, state)
+    step = jax.jit(jax.vmap(one) if seeds_axis else one)
 
     def chunk(state: LoopState):
-        shapes = jax.eval_shape(step, state, None)[1]
-        skipped = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+        skipped = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(step, state)[1])
 
         def guarded(state, _):
-            return jax.lax.cond(
-                state.iteration < ctx.num_iterations,
-                lambda s: step(s, None),
-                lambda s: (s, skipped),
-                state,
-            )
+            done = state.iteration[0] if seeds_axis else state.iteration
+            return jax.lax.cond(done < ctx.num_iterations, step, lambda s: (s, skipped), state)
 
-        return jax.lax.scan(guarded, state, None, length=ctx.config.log_every)
+        state, metrics = jax.lax.scan(guarded, state, None, length=ctx.config.log_every)
+        if seeds_axis:
+            metrics = jax.tree.map(lambda m: jnp.swapaxes(m, 0, 1), metrics)
+        return state, metrics
 
     return chunk
 
@@ -204,8 +213,9 @@ def train(
     :mod:`edocs_jax.checkpoint` for what is saved and which config fields may differ.
     ``progress``: called on the host after every chunk with the latest metrics row (the
     command line's progress bar uses it). ``on_chunk(done, state)``: called after every
-    chunk with the iterations done and the loop state; True stops the run there, saved
-    (with ``checkpoint_dir``), and the result holds the iterations done (``finished`` False).
+    chunk with the iterations done and the loop state (to read during the call: the next
+    chunk takes its buffers); True stops the run there, saved (with ``checkpoint_dir``), and
+    the result holds the iterations done (``finished`` False).
 
     Outputs between chunks, in this order: the checkpoint (every ``checkpoint_every``
     iterations, on a stop, and at the end), a line per iteration to ``config.metrics_path``
@@ -317,37 +327,38 @@ def compile_in_background(ctx: Context, chunk_fn: Callable, abstract_state: Any)
     return future
 
 
-def save_if_due(
-    store: checkpoint_lib.Checkpointer | None,
-    config: Config,
+def save_due(store: checkpoint_lib.Checkpointer | None, config: Config, last_saved: int, done: int, end: int) -> bool:
+    """Whether a chunk ending at iteration ``done`` saves: a multiple of checkpoint_every was
+    passed since ``last_saved``, or the run is at its ``end`` (the budget, or a stop)."""
+    every = config.checkpoint_every
+    return store is not None and (done // every > last_saved // every or done == end)
+
+
+def save_checkpoint(
+    store: checkpoint_lib.Checkpointer,
     signature: dict | None,
-    last_saved: int,
     done: int,
-    total: int,
     state: LoopState,
     history: MetricsHistory,
     timings: dict[str, float],
 ) -> int:
-    """Saves after a chunk ending at iteration ``done`` when a multiple of checkpoint_every
-    was passed since ``last_saved`` or the run is at its end; the iteration last saved."""
-    every = config.checkpoint_every
-    if store is None or not (done // every > last_saved // every or done == total):
-        return last_saved
+    """Saves the checkpoint of iteration ``done`` (timed in ``checkpoint_s``); ``done``."""
     saving = time.perf_counter()
     store.save(done, state, history.rows(), signature)
     timings["checkpoint_s"] = timings.get("checkpoint_s", 0.0) + time.perf_counter() - saving
     return done
 
 
+def _keep(state: LoopState) -> LoopState:
+    """``state`` as it is now, for the host to read while the next chunk runs: a copy on the
+    device where the chunk takes (donates) its input's buffers, else the state itself."""
+    return jax.tree.map(lambda leaf: leaf.copy(), state) if _donate() else state
+
+
 def _donate() -> tuple[int, ...]:
     # Donating the loop state lets XLA update it in place; the CPU backend ignores
     # donation with a warning, so it is asked for only on accelerators.
     return () if jax.default_backend() == "cpu" else (0,)
-
-
-def chunk_length(iterations: int, log_every: int) -> int:
-    """The largest divisor of ``iterations`` that is at most ``log_every``."""
-    return max(d for d in range(1, max(min(log_every, iterations), 1) + 1) if iterations % d == 0)
 
 
 def seeds_signature(
@@ -524,9 +535,13 @@ def drive(
     (:func:`~edocs_jax.train.restore_run`).
 
     After every chunk, in this order: the metrics rows are kept; ``on_chunk(done, state)``
-    may ask to stop (True); a checkpoint is saved when due, when stopping, and at the end;
-    the rows are streamed to JSONL and TensorBoard; the progress bar moves, and
-    ``progress(latest)`` gets the latest row. A SIGINT or SIGTERM during the loop (with a
+    may ask to stop (True; ``state`` is valid during the call only, since the next chunk
+    takes its buffers); the next chunk is dispatched, so that the device computes while the
+    host does the rest; a checkpoint is saved when due, when stopping, and at the end (of a
+    copy of the state as the chunk left it); the rows are streamed to JSONL and TensorBoard;
+    the progress bar moves, and ``progress(latest)`` gets the latest row. A crash in the
+    host's part loses only the chunk in flight: the last checkpoint is whole (orbax commits
+    a step by renaming its finished folder). A SIGINT or SIGTERM during the loop (with a
     checkpoint folder) stops it as ``on_chunk`` does, then raises :class:`RunInterrupted`.
 
     ``arms``: with ``seeds``, the bandit's arms of each run (:func:`train_variants`); None:
@@ -538,8 +553,7 @@ def drive(
     started = time.perf_counter()
     seeds_axis = seeds is not None
     if seeds_axis:
-        iterations = selection.num_iterations(selection.get(config.algo), config)
-        config = config.replace(seed=seeds[0], log_every=chunk_length(iterations, config.log_every))
+        config = config.replace(seed=seeds[0])
     ctx, algorithm = build(config, env, num_seeds=len(seeds) if seeds_axis else 1)
     config, total = ctx.config, ctx.num_iterations
     timings: dict[str, float] = {"build_s": time.perf_counter() - started}
@@ -555,7 +569,7 @@ def drive(
                     keys, arms_of_runs, data_of_runs
                 )
             )
-        chunk_fn = jax.vmap(make_chunk(ctx, algorithm))
+        chunk_fn = make_chunk(ctx, algorithm, seeds_axis=True)
     else:
         keys = jax.random.key(config.seed)
         warm_fn = jax.jit(lambda key: warm_up(ctx, algorithm, key))
@@ -589,28 +603,39 @@ def drive(
         bar = None if config.quiet else ProgressBar(total, done)
         start = time.perf_counter()
         stop = False
+        host_gap = 0.0
         with StopSignals(enabled=store is not None) as signals:
-            while done < total and not stop:
-                state, metrics = chunk(state)
-                metrics = jax.device_get(metrics)
+            in_flight = chunk(state) if done < total else None
+            while in_flight is not None:
+                state, metrics = in_flight
+                metrics = jax.device_get(metrics)  # waits for the chunk
+                ready = time.perf_counter()
                 kept = iterations_done(state, seeds_axis) - done  # rows past the budget were skipped
                 done += kept
                 rows = chunk_rows(metrics, kept, seeds_axis)
                 history.extend(rows)
                 latest = {k: v[-1] for k, v in rows.items()}
-                timings.setdefault("first_chunk_s", time.perf_counter() - start)
+                timings.setdefault("first_chunk_s", ready - start)
                 asked = on_chunk is not None and bool(on_chunk(done, state))
                 stop = done < total and (asked or signals.received is not None)
                 # A stop saves as the end of the run does, so that a resume loses nothing.
-                last_saved = save_if_due(
-                    store, config, signature, last_saved, done, done if stop else total, state, history, timings
-                )
+                end = done if stop else total
+                saving = save_due(store, config, last_saved, done, end)
+                # The next chunk is dispatched before the host's own work (the checkpoint,
+                # the sinks, the bar), which then runs while the device computes; the state
+                # it saves is a copy, since the next chunk takes the state's buffers.
+                saved_state = _keep(state) if saving else None
+                in_flight = chunk(state) if done < total and not stop else None
+                host_gap += time.perf_counter() - ready
+                if saving:
+                    last_saved = save_checkpoint(store, signature, done, saved_state, history, timings)
                 for sink in sinks:
                     sink.write(rows)
                 if bar is not None:
                     bar.update(kept, seeds_summary(latest) if seeds_axis else latest)
                 if progress is not None:
                     progress(latest)
+            timings["host_gap_s"] = host_gap
             timings["loop_s"] = time.perf_counter() - start
             if stop and signals.received is not None:
                 raise RunInterrupted(signals.received, done, total, None if store is None else str(store.directory))

@@ -116,7 +116,7 @@ def seed_keys(seeds: int) -> jax.Array:
 def time_iterations(config: Config, seeds: int, reps: int) -> dict[str, Any]:
     """Compiles and runs whole iterations of ``config`` (one per compiled chunk), 1 or S seeds vmapped.
 
-    The program is :func:`edocs_jax.train.make_chunk` (vmapped over seed keys for S > 1,
+    The program is :func:`edocs_jax.train.make_chunk` (over a seeds axis for S > 1,
     as :func:`edocs_jax.multi.train_seeds` does), the loop state placed on the config's
     device mesh and donated. Returns the seconds of each phase, the median of ``reps``
     iterations after the first (compiling) one, live env steps per second (from
@@ -133,7 +133,7 @@ def time_iterations(config: Config, seeds: int, reps: int) -> dict[str, Any]:
     else:
         keys = seed_keys(seeds)
         warm_fn = jax.vmap(lambda key: warm_up(ctx, algorithm, key))
-        chunk_fn = jax.vmap(make_chunk(ctx, algorithm))
+        chunk_fn = make_chunk(ctx, algorithm, seeds_axis=True)
     warm, warm_compile_s, warm_memory = compile_fn(warm_fn, keys)
     t0 = time.perf_counter()
     state = block(sharding.place(ctx.mesh, warm(keys)))

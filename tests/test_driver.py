@@ -23,7 +23,6 @@ import pytest
 import edocs_jax
 import edocs_jax.__main__ as cli
 from edocs_jax import Config, checkpoint
-from edocs_jax.metrics import MetricsHistory
 from edocs_jax.multi import RunInterrupted, train_seeds
 
 train_module = importlib.import_module("edocs_jax.train")  # the module: edocs_jax.train is the function
@@ -95,7 +94,7 @@ def test_train_and_train_seeds_give_the_same_outputs(tmp_path, capfd):
         assert [line["selected"] for line in mine] == both.metrics["selected"][i].tolist()
         assert list((tmp_path / "tb" / f"seed{seed}").glob("events.out.tfevents.*"))
     # The same timings from the same loop.
-    expected = {"build_s", "warm_up_s", "to_compiled_loop_s", "first_chunk_s", "loop_s"}
+    expected = {"build_s", "warm_up_s", "to_compiled_loop_s", "first_chunk_s", "loop_s", "host_gap_s"}
     assert set(one.timings) == set(both.timings) == expected
 
 
@@ -171,14 +170,10 @@ def test_without_a_checkpoint_folder_ctrl_c_is_the_usual_keyboard_interrupt():
 def test_the_default_interval_saves_a_run_of_120_iterations_by_iteration_20():
     """A job restarted with --auto-resume after 20 of 120 iterations must not start afresh."""
     saved = []
-
-    class Store:
-        def save(self, step, *args):
-            saved.append(step)
-
     config, last = Config(), 0
     for done in range(config.log_every, 121, config.log_every):
-        last = train_module.save_if_due(Store(), config, {}, last, done, 120, None, MetricsHistory(120), {})
+        if train_module.save_due(object(), config, last, done, 120):
+            saved.append(last := done)
     assert saved and saved[0] <= 20 and saved[-1] == 120
 
 

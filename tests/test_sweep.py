@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from edocs_jax.multi import chunk_length
+from edocs_jax import Config
 from edocs_jax.selection import ALGORITHMS, num_iterations
 
 _spec = importlib.util.spec_from_file_location("sweep", Path(__file__).parents[1] / "experiments" / "sweep.py")
@@ -93,9 +93,32 @@ def test_finished_runs_are_skipped(tmp_path, monkeypatch):
         sweep.run_one(dataclasses.replace(s, seeds=(0, 1, 2)), run)  # other seeds: not the same run
 
 
-def test_vmapped_chunks_divide_the_run():
-    assert [chunk_length(n, 10) for n in (20, 13, 7, 100, 1)] == [10, 1, 7, 10, 1]
-    assert all(n % chunk_length(n, 6) == 0 for n in np.arange(1, 60))
+def test_seeds_run_a_budget_that_no_chunk_length_divides_with_nothing_computed_past_it():
+    """7 iterations in chunks of 3: three chunks (no chunk of 1 for a prime budget); the two
+    iterations past the budget change nothing (the env steps and metrics equal a run in
+    chunks of 1), and they are skipped by a real ``cond`` in the scan's body, whose
+    predicate is not batched over the seeds (under vmap it would run both branches)."""
+    import jax
+
+    from edocs_jax.multi import train_seeds
+    from edocs_jax.train import build, make_chunk
+
+    tiny = dict(num_generations=105, generations_per_iteration=5, num_pairs=8, archive_size=8, novelty_k=3,
+                num_selected=3, episode_length=20, hidden_sizes=(8,), quiet=True)
+    chunks = []
+    by_three = train_seeds(Config(**tiny, log_every=3), (0, 1), on_chunk=lambda done, state: chunks.append(done))
+    by_one = train_seeds(Config(**tiny, log_every=1), (0, 1))
+    assert chunks == [3, 6, 7]
+    np.testing.assert_array_equal(np.asarray(by_three.state.iteration), [7, 7])
+    np.testing.assert_array_equal(np.asarray(by_three.state.env_steps), np.asarray(by_one.state.env_steps))
+    assert by_three.metrics.keys() == by_one.metrics.keys()
+    for name in by_one.metrics:
+        assert by_three.metrics[name].shape[:2] == (2, 7)
+        np.testing.assert_array_equal(by_three.metrics[name], by_one.metrics[name], err_msg=name)
+    ctx, algorithm = build(by_three.config, num_seeds=2)
+    program = jax.make_jaxpr(make_chunk(ctx, algorithm, seeds_axis=True))(by_three.state).jaxpr
+    (loop,) = [eqn for eqn in program.eqns if eqn.primitive.name == "scan"]
+    assert "cond" in [eqn.primitive.name for eqn in loop.params["jaxpr"].jaxpr.eqns]
 
 
 class Killed(Exception):
@@ -116,7 +139,7 @@ def test_a_killed_run_continues_from_its_checkpoint_with_the_same_result(tmp_pat
     s = dataclasses.replace(plain, results_dir=tmp_path / "ck", checkpoint_every=2)
     config = sweep.config_of(s, run)
     assert config.checkpoint_every == 2 and sweep.comparable(config) == reference["config"]
-    real_save = train_module.save_if_due
+    real_save = train_module.save_checkpoint
 
     def save_then_die(*args):
         saved = real_save(*args)
@@ -124,7 +147,7 @@ def test_a_killed_run_continues_from_its_checkpoint_with_the_same_result(tmp_pat
             raise Killed
         return saved
 
-    monkeypatch.setattr(train_module, "save_if_due", save_then_die)
+    monkeypatch.setattr(train_module, "save_checkpoint", save_then_die)
     with pytest.raises(Killed):
         sweep.run_one(s, run)
     monkeypatch.undo()
@@ -136,7 +159,7 @@ def test_a_killed_run_continues_from_its_checkpoint_with_the_same_result(tmp_pat
     assert json.loads(result.read_text())["metrics"] == reference["metrics"]
     # A killed run of other seeds is not resumed: the run starts afresh.
     other = dataclasses.replace(s, seeds=(0, 2))
-    monkeypatch.setattr(train_module, "save_if_due", save_then_die)
+    monkeypatch.setattr(train_module, "save_checkpoint", save_then_die)
     with pytest.raises(Killed):
         sweep.run_one(other, run)
     monkeypatch.undo()
