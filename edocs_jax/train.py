@@ -580,7 +580,9 @@ def drive(
     sinks: list[Any] = []
     bar = None
     try:
-        if config.tensorboard_dir is not None:  # opened first: a missing package fails before any compiling
+        # In a run of several processes only process 0 writes the metrics and shows progress.
+        writer = sharding_lib.is_writer()
+        if config.tensorboard_dir is not None and writer:  # opened first: a missing package fails before compiling
             sinks.append(
                 SeedsTensorBoardSink(config.tensorboard_dir, seeds)
                 if seeds_axis
@@ -597,10 +599,10 @@ def drive(
         timings["to_compiled_loop_s"] = time.perf_counter() - started
         # The JSONL stream opens once the loop is ready to run: a run stopped while it
         # compiles leaves no empty metrics file behind.
-        if config.metrics_path is not None:
+        if config.metrics_path is not None and writer:
             path, rows = config.metrics_path, history.rows()
             sinks.insert(0, SeedsJsonlSink(path, rows, seeds) if seeds_axis else JsonlSink(path, rows))
-        bar = None if config.quiet else ProgressBar(total, done)
+        bar = None if config.quiet or not writer else ProgressBar(total, done)
         start = time.perf_counter()
         stop = False
         host_gap = 0.0
