@@ -284,22 +284,33 @@ def config_differences(stored: dict[str, Any], config: Config) -> list[str]:
     ]
 
 
-def finished_run_message(folder: Path, config: Config) -> str:
-    """Why a folder holding a finished run is not written again: the same run, or what differs."""
+def stored_config(folder: Path) -> dict[str, Any] | None:
+    """The config a finished run in ``folder`` recorded in its ``archive.json`` (None: none readable)."""
     try:
         stored = json.loads((folder / "archive.json").read_text())["config"]
     except (OSError, ValueError, KeyError, TypeError):
-        stored = None
+        return None
+    return stored if isinstance(stored, dict) else None
+
+
+def finished_run_message(folder: Path, config: Config) -> str | None:
+    """Why a folder holding a finished run is not written again: it holds another config's run,
+    or one whose config is not recorded; None when it holds this very run (shown, not run again)."""
+    stored = stored_config(folder)
     options = "pass --overwrite to replace them, or --name NAME to write another folder"
     if stored is None:
-        return f"{folder}/ already holds the finished results of a run whose config is not recorded: {options}"
+        return f"{folder}/ already holds the finished results of a run whose config is not recorded: {options}."
     differences = config_differences(stored, config)
     if differences:
-        return f"{folder}/ already holds the finished results of another config ({'; '.join(differences)}): {options}"
-    return (
-        f"{folder}/ already holds the finished results of this run (the same config and seed give the same "
-        "result): pass --overwrite to run it again, or --name NAME to write another folder"
-    )
+        return f"{folder}/ already holds the finished results of another config ({'; '.join(differences)}): {options}."
+    return None
+
+
+def existing_results(folder: Path) -> dict[str, Path]:
+    """The result files a finished run left in ``folder`` (keys as :func:`edocs_jax.report.write_results`')."""
+    return {
+        name.replace(".", "_"): folder / name for name in RESULT_FILES if (folder / name).is_file()
+    }
 
 
 def run_folder(results_dir: Path, config: Config, name: str | None = None) -> Path:
@@ -362,7 +373,7 @@ def budget_line(config: Config) -> str:
     return (
         f"{DISPLAY_NAMES.get(config.algo, config.algo)} on {config.env}, seed {config.seed}: {iterations} iterations "
         f"of {per_iteration}T' = {config.generations_per_iteration} ES generations ({total} in all), "
-        f"{2 * config.num_pairs} perturbations each"
+        f"each generation n = {config.num_pairs} antithetic pairs"
     )
 
 
@@ -418,11 +429,22 @@ def run_one(
         if not checkpoints:  # the comparison: the same config and seed give the same result, so it stands
             return out, report.final_metrics(out), {}
         if not args.overwrite:
-            raise UsageError(finished_run_message(out, resolved))
+            refusal = finished_run_message(out, resolved)
+            if refusal is not None:
+                raise UsageError(refusal)
+            # This very run, finished: the same config and seed give the same result, so the
+            # command shows it instead of running it again (a repeated command succeeds).
+            print(
+                f"{out}/ already holds the finished results of this run (the same config and seed give the same "
+                "result); --overwrite runs it again.",
+                flush=True,
+            )
+            return out, report.final_metrics(out), existing_results(out)
         clear_results(out, default_checkpoints)
     elif args.overwrite and default and not resume:  # an unfinished run's checkpoints, replaced as asked
         clear_results(out, default_checkpoints)
     check_checkpoints(config, resume, default)
+    check_devices(resolved)
     print(budget_line(resolved), flush=True)
     try:
         result = train(config, env, resume=resume)
@@ -441,6 +463,32 @@ def run_one(
     if config.metrics_path is not None:
         paths = {"metrics_jsonl": Path(config.metrics_path), **paths}
     return out, {k: v[-1] for k, v in result.metrics.items() if v.ndim == 1}, paths
+
+
+def check_devices(config: Config) -> None:
+    """``--devices`` can split the run's rollouts on this machine (said before anything compiles)."""
+    from edocs_jax import sharding
+    from edocs_jax.selection import get
+
+    batch = get(config.algo).num_parents(config) * 2 * config.num_pairs
+    try:
+        sharding.resolve_devices(config.devices, batch)
+    except ValueError as error:
+        raise UsageError(str(error).replace("Config.devices = ", "--devices ")) from None
+
+
+def check_results_dir(results_dir: Path) -> None:
+    """``--results-dir`` is a folder this process can write into, made if missing."""
+    if results_dir.exists() and not results_dir.is_dir():
+        raise UsageError(f"--results-dir {results_dir}: is a file, not a folder; name a folder (made if missing).")
+    try:
+        results_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        reason = error.strerror or type(error).__name__
+        message = f"--results-dir {results_dir}: cannot make the folder ({reason}); name a writable folder."
+        raise UsageError(message) from None
+    if not os.access(results_dir, os.W_OK | os.X_OK):
+        raise UsageError(f"--results-dir {results_dir}: this user cannot write into it; name a writable folder.")
 
 
 def checkpoint_interval(config: Config) -> int:
@@ -501,7 +549,13 @@ def cpu_note(env_name: str, platform: str) -> str | None:
     )
 
 
-def main(argv: list[str] | None = None) -> Path:
+def main(argv: list[str] | None = None) -> None:
+    """The command line (``python -m edocs_jax``, the ``edocs-train`` script): :func:`run`, whose
+    results folder it drops, so that the script's ``sys.exit(main())`` exits 0 on success."""
+    run(argv)
+
+
+def run(argv: list[str] | None = None) -> Path:
     """Parses the command line, runs it, prints the summary; returns the results folder.
 
     SIGTERM is turned into the exception that Ctrl-C raises, so that both stop the run
@@ -558,6 +612,7 @@ def _main(argv: list[str]) -> Path:
         print(note, file=sys.stderr, flush=True)
     resume = "auto" if args.auto_resume else args.resume
     other = compare_algo(args, config)
+    check_results_dir(args.results_dir)
     out, final, paths = run_one(args, config, env, resume, checkpoints=True)
     lines = [summary_line(config, final)]
     if other is not None:

@@ -310,7 +310,7 @@ class Checkpointer:
         ocp = _orbax()
         available = self.steps()
         if not available:
-            raise CheckpointError(f"no complete checkpoint in {self.directory}")
+            raise CheckpointError(f"No complete checkpoint in {self.directory}.")
         try:
             restored = self._manager.restore(available[-1], args=ocp.args.Composite(history=ocp.args.StandardRestore()))
         except Exception as error:  # noqa: BLE001 - any failure means an unreadable checkpoint
@@ -330,26 +330,25 @@ class Checkpointer:
         available = self.steps()
         if not available:
             raise CheckpointError(
-                f"no checkpoint to resume from in {self.directory}: it holds no complete checkpoint; "
-                "start the run with resume=False (or resume='auto')"
+                f"No checkpoint to resume from in {self.directory}: it holds no complete checkpoint; "
+                "start the run with resume=False (or resume='auto')."
             )
         step = available[-1] if step is None else int(step)
         if step not in available:
-            raise CheckpointError(f"no checkpoint of iteration {step} in {self.directory}; there are {available}")
+            raise CheckpointError(f"No checkpoint of iteration {step} in {self.directory}; there are {available}.")
         meta = self.read_meta(step)
         changed = differences(meta["signature"], signature)
         if changed:
             may_differ = ", ".join(sorted(RESUMABLE_FIELDS))
             raise CheckpointError(
-                f"cannot resume from {self.directory / str(step)}: the config differs from the checkpoint's in "
-                f"fields that change the computation:\n  " + "\n  ".join(changed) + "\n"
-                f"Resume with the checkpoint's values, or start afresh in another checkpoint_dir. "
-                f"Fields that may differ on resume: {may_differ}."
+                f"Cannot resume from {self.directory / str(step)}: the config differs from the checkpoint's in "
+                f"fields that change the computation ({'; '.join(changed)}). Resume with the checkpoint's values, "
+                f"or start afresh in another checkpoint_dir. Fields that may differ on resume: {may_differ}."
             )
         if meta.get("key_impl") != impl:
             raise CheckpointError(
-                f"cannot resume from {self.directory / str(step)}: its PRNG keys are {meta.get('key_impl')!r}, "
-                f"this run's are {impl!r} (jax_default_prng_impl)"
+                f"Cannot resume from {self.directory / str(step)}: its PRNG keys are {meta.get('key_impl')!r}, "
+                f"this run's are {impl!r} (jax_default_prng_impl)."
             )
         return step, meta
 
@@ -371,16 +370,16 @@ class Checkpointer:
                 f"{len(saved)} arrays in the checkpoint, {len(wanted)} now",
             )
             raise CheckpointError(
-                f"cannot resume from {self.directory / str(step)}: its loop state has another layout than this "
-                f"run's (written by another version of the code, or for another env): {mismatch}"
+                f"Cannot resume from {self.directory / str(step)}: its loop state has another layout than this "
+                f"run's (written by another version of the code, or for another env): {mismatch}."
             )
         rows = int(meta["iteration"])
         saved_names = set(meta.get("metrics", {}))
         sources, unrecorded = metric_sources(set(metric_rows), saved_names)
         if set(sources.values()) != saved_names or set(sources) | unrecorded != set(metric_rows):
             raise CheckpointError(
-                f"cannot resume from {self.directory / str(step)}: its metrics {sorted(saved_names)} "
-                f"are not this run's {sorted(metric_rows)} (written by another version of the code)"
+                f"Cannot resume from {self.directory / str(step)}: its metrics {sorted(saved_names)} "
+                f"are not this run's {sorted(metric_rows)} (written by another version of the code)."
             )
         state_target = {
             f"leaf_{i:05d}": jax.ShapeDtypeStruct(tuple(leaf["shape"]), np.dtype(leaf["dtype"]))
@@ -422,7 +421,7 @@ class Checkpointer:
             else "there is no earlier checkpoint; start afresh with resume=False in an empty checkpoint_dir"
         )
         return CheckpointError(
-            f"the checkpoint {self.directory / str(step)} (iteration {step}) could not be read; it is corrupt "
+            f"The checkpoint {self.directory / str(step)} (iteration {step}) could not be read; it is corrupt "
             f"or incomplete ({_first_line(error)}). {hint}."
         )
 

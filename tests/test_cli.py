@@ -51,6 +51,17 @@ def test_a_users_mistake_is_a_one_line_error_in_the_command_lines_words(capsys, 
     assert "invalid choice 'nosuchenv' for argument '--env'" in error_of(["--env", "nosuchenv"], capsys)
     assert "--paper: the paper has no settings for --env point_maze" in error_of(["--paper"], capsys)
     common = ["--results-dir", str(tmp_path), *TINY_FLAGS]
+    # More devices than this machine has, before anything compiles (the tests see one CPU device).
+    message = error_of([*common, "--devices", "2"], capsys)
+    assert message.startswith("╭─ Error") and "--devices 2 is invalid: only 1 device(s) are visible" in message
+    # A results folder that is a file, or cannot be made.
+    (tmp_path / "a_file").write_text("")
+    message = error_of(["--results-dir", str(tmp_path / "a_file"), *TINY_FLAGS], capsys)
+    assert f"--results-dir {tmp_path / 'a_file'}: is a file, not a folder" in message
+    message = error_of(["--results-dir", str(tmp_path / "a_file" / "sub"), *TINY_FLAGS], capsys)
+    assert f"--results-dir {tmp_path / 'a_file' / 'sub'}: cannot make the folder (Not a directory)" in message
+    message = error_of(["--results-dir", "/proc/nope", *TINY_FLAGS], capsys)
+    assert "--results-dir /proc/nope: cannot make the folder (No such file or directory)" in message
     message = error_of([*common, "--resume"], capsys)
     assert "--resume: there is no checkpoint to continue from" in message and "--auto-resume" in message
     assert "resume=" not in message
@@ -93,7 +104,7 @@ def test_paper_flag_is_config_paper_with_flags_overriding(monkeypatch):
 @pytest.mark.slow  # CI runs it (.ci/run)
 def test_the_main_job_says_what_each_algorithm_reached_and_never_overwrites(tmp_path, capsys):
     argv = ["--results-dir", str(tmp_path), *TINY_FLAGS]
-    out = cli.main(argv)
+    out = cli.run(argv)
     text = capsys.readouterr().out
     assert out.parent == tmp_path and out.name.startswith("point_maze_edocs_seed0-")
     lines = text.splitlines()
@@ -109,10 +120,17 @@ def test_the_main_job_says_what_each_algorithm_reached_and_never_overwrites(tmp_
     assert final["archive_any_past_wall"][-1] in (0.0, 1.0)
     baseline = next(tmp_path.glob("point_maze_vanilla_es_seed0-*"))
     assert (baseline / "metrics.json").is_file()
-    # Finished results are not overwritten without being asked; the comparison's are reused.
-    assert "--overwrite" in error_of(argv, capsys)
+    # The same command again shows the finished runs (the same summary) and runs nothing;
+    # finished results are not overwritten without being asked; the comparison's are reused.
     before = (baseline / "metrics.json").stat().st_mtime_ns
-    assert cli.main([*argv, "--overwrite"]) == out
+    main_before = (out / "metrics.json").stat().st_mtime_ns
+    assert cli.run(argv) == out
+    again = capsys.readouterr().out.splitlines()
+    assert f"{out}/ already holds the finished results of this run" in again[0]
+    assert [line for line in again if any(w in line for w in words)] == summary
+    assert (out / "metrics.json").stat().st_mtime_ns == main_before
+    assert (baseline / "metrics.json").stat().st_mtime_ns == before
+    assert cli.run([*argv, "--overwrite"]) == out
     assert (baseline / "metrics.json").stat().st_mtime_ns == before
     assert "Vanilla ES, at the same budget, " in capsys.readouterr().out
     np.testing.assert_array_equal(json.loads((out / "metrics.json").read_text())["best_reward"], final["best_reward"])
@@ -155,20 +173,11 @@ def test_a_physics_task_on_the_cpu_says_how_to_get_the_gpu_wheels():
 
 
 def test_a_named_folder_holding_another_configs_finished_run_says_what_differs(tmp_path, capsys):
-    import dataclasses
-
-    from edocs_jax.report import to_jsonable
-    from edocs_jax.train import resolve
-
-    argv = ["--results-dir", str(tmp_path), "--name", "same", *TINY_FLAGS]
-    config = cli.parse(argv)[1]
-    stored = to_jsonable(dataclasses.asdict(resolve(config, envs.make(config.env))))
-    folder = tmp_path / "same"
-    folder.mkdir()
-    (folder / "metrics.json").write_text("{}")  # a finished run (written last)
-    (folder / "archive.json").write_text(json.dumps({"config": stored}))
-    message = error_of(argv, capsys)
-    assert "holds the finished results of this run (the same config and seed give the same result)" in message
+    argv = ["--results-dir", str(tmp_path), "--name", "same", "--compare", "none", *TINY_FLAGS]
+    folder = finished_folder(tmp_path, argv)
+    message = error_of([*argv, "--seed", "3"], capsys)
+    assert "the finished results of another config (seed: 0 in the folder, 3 now)" in message
+    stored = json.loads((folder / "archive.json").read_text())["config"]
     (folder / "archive.json").write_text(json.dumps({"config": {**stored, "num_pairs": 50, "seed": 3, "sigma": 0.5}}))
     message = error_of([*argv, "--log-every", "1"], capsys)  # logging changes no result: not named
     assert "the finished results of another config (" in message and "same result" not in message
@@ -176,3 +185,51 @@ def test_a_named_folder_holding_another_configs_finished_run_says_what_differs(t
             "sigma: 0.5 in the folder, 0.05 now)") in message
     assert "log_every" not in message and "--overwrite" in message
     assert sorted(p.name for p in folder.iterdir()) == ["archive.json", "metrics.json"]  # nothing run, nothing written
+    (folder / "archive.json").write_text("{}")
+    assert "a run whose config is not recorded" in error_of(argv, capsys)
+
+
+# The last metrics row of a finished point-maze run that got past the wall but not to the goal.
+FINISHED_ROW = {"best_reward": [0.1, 0.5], "archive_size": [2, 3], "archive_min_goal_distance": [0.4, 0.25],
+                "archive_any_reached_goal": [0.0, 0.0], "archive_any_past_wall": [0.0, 1.0]}
+
+
+def finished_folder(results_dir: Path, argv: list[str]) -> Path:
+    """The results folder of ``argv``'s run, holding that run's finished results (metrics.json
+    written last, archive.json with its resolved config), as :func:`edocs_jax.report.write_results` leaves it."""
+    import dataclasses
+
+    from edocs_jax.report import to_jsonable
+
+    config = cli.parse(argv)[1]
+    resolved = resolve(config, envs.make(config.env))
+    name = argv[argv.index("--name") + 1] if "--name" in argv else None
+    folder = cli.run_folder(results_dir, resolved, name)
+    folder.mkdir(parents=True)
+    (folder / "archive.json").write_text(json.dumps({"config": to_jsonable(dataclasses.asdict(resolved))}))
+    (folder / "metrics.json").write_text(json.dumps(FINISHED_ROW))
+    return folder
+
+
+def test_the_installed_script_exits_0_and_a_repeated_command_shows_the_finished_run(tmp_path):
+    """The console script ``edocs-train`` (what ``pip install`` puts beside the venv's python),
+    in a subprocess: a command whose run is finished shows it, from its files, and exits 0 with
+    nothing on stderr (a script that passed main's return value to sys.exit exited 1)."""
+    script = Path(sys.executable).parent / "edocs-train"
+    assert script.is_file(), f"{script} is missing: install the package (pip install -e .)"
+    argv = ["--results-dir", str(tmp_path), "--compare", "none", *TINY_FLAGS]
+    folder = finished_folder(tmp_path, argv)
+    environment = {**os.environ, "PYTHONPATH": str(ROOT)}  # this checkout's code, whichever install made the script
+    done = subprocess.run([str(script), *argv], capture_output=True, text=True, env=environment, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stderr == ""
+    lines = done.stdout.splitlines()
+    assert lines[0] == (f"{folder}/ already holds the finished results of this run (the same config and seed give "
+                        "the same result); --overwrite runs it again.")
+    assert ("EDO-CS got past the wall but not to the goal: its closest policy ends 0.25 from the goal "
+            "(best reward 0.5, 3 policies in the archive).") in lines
+    assert f"EDO-CS's results in {folder}/:" in lines
+    assert any(line.split() == ["metrics.json", *cli.FILE_NOTES["metrics_json"].split()] for line in lines)
+    assert not any("archive.png" in line for line in lines)  # only the files that are there
+    assert sorted(p.name for p in folder.iterdir()) == ["archive.json", "metrics.json"]  # nothing written
+

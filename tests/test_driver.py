@@ -236,8 +236,8 @@ def test_ctrl_c_on_the_command_line_saves_and_the_printed_command_resumes(tmp_pa
     # The printed command continues it, to exactly the uninterrupted run's results.
     command = shlex.split(lines[0].split("Continue with: ")[1])
     assert command[:3] == ["python", "-m", "edocs_jax"] and command[-1] == "--resume"
-    assert cli.main(command[3:]) == folder.parent
-    reference = cli.main(["--results-dir", str(tmp_path / "whole"), *FLAGS])
+    assert cli.run(command[3:]) == folder.parent
+    reference = cli.run(["--results-dir", str(tmp_path / "whole"), *FLAGS])
     assert results_of(folder.parent) == results_of(reference)
     assert (folder.parent / "metrics.jsonl").read_text() == (reference / "metrics.jsonl").read_text()
 
@@ -268,7 +268,7 @@ def test_a_run_stopped_before_its_first_checkpoint_leaves_nothing(tmp_path, monk
 
 
 def test_checkpoint_every_saves_into_the_results_folder(tmp_path):
-    out = cli.main(["--results-dir", str(tmp_path), *FLAGS, "--num-generations", "60", "--checkpoint-every", "2"])
+    out = cli.run(["--results-dir", str(tmp_path), *FLAGS, "--num-generations", "60", "--checkpoint-every", "2"])
     assert checkpoint.steps(out / "checkpoints") == [2, 4]
 
 

@@ -277,7 +277,7 @@ def test_resume_needs_a_checkpoint_and_a_fresh_run_needs_an_empty_folder(interru
     config = copy_of(interrupted, tmp_path)
     with pytest.raises(CheckpointError, match="already holds checkpoints"):
         run(config)
-    with pytest.raises(CheckpointError, match="no checkpoint to resume from"):
+    with pytest.raises(CheckpointError, match="No checkpoint to resume from"):
         run(config.replace(checkpoint_dir=str(tmp_path / "empty")), resume=True)
     with pytest.raises(ValueError, match="checkpoint_dir"):
         run(Config(**TINY), resume=True)
