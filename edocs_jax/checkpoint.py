@@ -38,6 +38,7 @@ import dataclasses
 import json
 import os
 import re
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -233,6 +234,29 @@ def steps(directory: str | os.PathLike) -> list[int]:
     return sorted(int(s) for s in _orbax().utils.checkpoint_steps(path.absolute()))
 
 
+def _is_closed_loop_noise(unraisable: Any) -> bool:
+    """Whether an unraisable exception is asyncio's "Event loop is closed", raised when orbax's
+    tensorstore reads, still in flight after a failed restore closed orbax's event loop, call
+    back into it; each would print a traceback around the run's one-line error."""
+    error = unraisable.exc_value
+    return isinstance(error, RuntimeError) and str(error) == "Event loop is closed"
+
+
+def quiet_closed_loop_callbacks() -> None:
+    """Drops the "Event loop is closed" tracebacks of a failed restore (only those: every other
+    unraisable exception goes to the hook there was). Installed once per process."""
+    previous = sys.unraisablehook
+    if getattr(previous, "drops_closed_loop_noise", False):
+        return
+
+    def hook(unraisable: Any) -> None:
+        if not _is_closed_loop_noise(unraisable):
+            previous(unraisable)
+
+    hook.drops_closed_loop_noise = True  # type: ignore[attr-defined]
+    sys.unraisablehook = hook
+
+
 def _first_line(error: BaseException, limit: int = 300) -> str:
     text = str(error).strip().splitlines()
     text = text[0] if text else ""
@@ -414,11 +438,12 @@ class Checkpointer:
         return Restored(state=state, metrics=metrics, step=step, meta=meta)
 
     def _unreadable(self, step: int, error: BaseException) -> CheckpointError:
+        quiet_closed_loop_callbacks()  # the reads that failed may still call back: no tracebacks
         earlier = [s for s in self.steps() if s < step]
         hint = (
-            f"delete {self.directory / str(step)} to resume from iteration {earlier[-1]}"
+            f"Delete {self.directory / str(step)} to resume from iteration {earlier[-1]}"
             if earlier
-            else "there is no earlier checkpoint; start afresh with resume=False in an empty checkpoint_dir"
+            else "There is no earlier checkpoint; start afresh with resume=False in an empty checkpoint_dir"
         )
         return CheckpointError(
             f"The checkpoint {self.directory / str(step)} (iteration {step}) could not be read; it is corrupt "

@@ -291,6 +291,13 @@ def corrupt_arrays(step_dir):
             path.write_bytes(b"not an array" * 3)
 
 
+def empty_data_files(step_dir):
+    """Zero-byte data files, as a disk that filled up mid-save leaves them."""
+    for path in step_dir.rglob("*"):
+        if path.is_file() and path.parent.name == "d":
+            path.write_bytes(b"")
+
+
 def corrupt_meta(step_dir):
     for path in (step_dir / "meta").rglob("*"):
         if path.is_file() and path.name != "commit_success.txt":
@@ -301,15 +308,39 @@ def remove_state(step_dir):
     shutil.rmtree(step_dir / "state")
 
 
-@pytest.mark.parametrize("damage", [corrupt_arrays, corrupt_meta, remove_state])
+@pytest.mark.parametrize("damage", [corrupt_arrays, empty_data_files, corrupt_meta, remove_state])
 def test_a_corrupt_checkpoint_is_a_clear_error(interrupted, tmp_path, damage):
     config = copy_of(interrupted, tmp_path)
     damage(tmp_path / "ck" / "4")
     with pytest.raises(CheckpointError) as error:
         run(config, resume=True)
     message = str(error.value)
-    assert "could not be read" in message and "corrupt" in message and str(tmp_path / "ck" / "4") in message
+    assert message.startswith(f"The checkpoint {tmp_path / 'ck' / '4'} (iteration 4) could not be read; it is corrupt")
+    assert message.endswith(". There is no earlier checkpoint; start afresh with resume=False in an empty "
+                            "checkpoint_dir.")
     assert len(message) < 1200
+
+
+class Unraisable:
+    """What sys.unraisablehook receives."""
+
+    def __init__(self, error: BaseException):
+        self.exc_type, self.exc_value, self.exc_traceback = type(error), error, None
+        self.err_msg, self.object = None, None
+
+
+def test_a_failed_restore_drops_only_the_closed_event_loop_tracebacks(monkeypatch):
+    """Orbax's reads still in flight after a failed restore call back into its closed event
+    loop; those RuntimeErrors print tracebacks around the one-line error unless dropped."""
+    seen = []
+    monkeypatch.setattr(sys, "unraisablehook", seen.append)
+    checkpoint.quiet_closed_loop_callbacks()
+    checkpoint.quiet_closed_loop_callbacks()  # once per process: not a chain of hooks
+    other = Unraisable(RuntimeError("something else"))
+    sys.unraisablehook(Unraisable(RuntimeError("Event loop is closed")))
+    sys.unraisablehook(Unraisable(ValueError("Event loop is closed")))
+    sys.unraisablehook(other)
+    assert len(seen) == 2 and seen[0].exc_type is ValueError and seen[1] is other
 
 
 def test_state_round_trips_through_flat_arrays_with_typed_keys(reference):
