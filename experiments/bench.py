@@ -394,7 +394,7 @@ def parse(argv: list[str]) -> dict[str, Any]:
                     raise SystemExit(f"unknown sections {sorted(unknown)}; known: {', '.join(SECTIONS)}")
                 args["sections"] = tuple(value.split(","))
         else:
-            raise SystemExit(strip_markup(__doc__))
+            measure.help_or_unknown(a, strip_markup(__doc__), "experiments/bench.py")
         i += 1
     return args
 

@@ -6,6 +6,15 @@ Whole trainer iterations are :func:`experiments.measure.time_iterations`.
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # run as a script: say what to run instead (its imports need the repository on the path)
+    import sys
+
+    print(
+        "experiments/bench_measures.py is a helper module of experiments/bench.py, "
+        "not a script; run one of those with --help."
+    )
+    raise SystemExit(0 if {"-h", "--help"} & set(sys.argv[1:]) else 2)
+
 import functools
 import json
 import os

@@ -4,6 +4,16 @@ seed's scalar metrics, and small JSON files written atomically."""
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # run as a script: say what to run instead (its imports need the repository on the path)
+    import sys
+
+    print(
+        "experiments/common.py is a helper module of experiments/sweep.py, experiments/paper.py and "
+        "experiments/bench_envs.py, "
+        "not a script; run one of those with --help."
+    )
+    raise SystemExit(0 if {"-h", "--help"} & set(sys.argv[1:]) else 2)
+
 import ast
 import dataclasses
 import json

@@ -12,6 +12,16 @@
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # run as a script: say what to run instead (its imports need the repository on the path)
+    import sys
+
+    print(
+        "experiments/measure.py is a helper module of experiments/bench.py, experiments/scaling.py and "
+        "experiments/memory_soak.py, "
+        "not a script; run one of those with --help."
+    )
+    raise SystemExit(0 if {"-h", "--help"} & set(sys.argv[1:]) else 2)
+
 import ast
 import dataclasses
 import datetime
@@ -190,6 +200,18 @@ def time_iterations(config: Config, seeds: int, reps: int) -> dict[str, Any]:
 
 
 # -- sizing -------------------------------------------------------------------------------------
+
+
+def help_or_unknown(arg: str, doc: str, prog: str) -> None:
+    """Ends a hand-parsed command line at ``arg``, which it does not know: ``--help`` (``-h``)
+    prints ``doc`` and exits 0; anything else is one line on stderr and exit status 2."""
+    import sys
+
+    if arg in ("-h", "--help"):
+        print(doc)
+        raise SystemExit(0)
+    print(f"{prog}: unknown argument {arg!r} (or a flag without its value); --help lists the options", file=sys.stderr)
+    raise SystemExit(2)
 
 
 def parse_size(text: str, sizes_type: type) -> tuple[str, Any]:

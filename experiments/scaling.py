@@ -191,7 +191,7 @@ def parse(argv: list[str]) -> dict[str, Any]:
                     raise SystemExit(f"unknown modes {sorted(set(modes) - set(MODES))}; known: {', '.join(MODES)}")
                 args["modes"] = modes
         else:
-            raise SystemExit(strip_markup(__doc__))
+            measure.help_or_unknown(a, strip_markup(__doc__), "experiments/scaling.py")
         i += 1
     return args
 
