@@ -75,6 +75,28 @@ class TrainResult:
         rewards = np.where(self.archive.valid, self.archive.rewards, -np.inf)
         return np.asarray(self.archive.params[int(np.argmax(rewards))])
 
+    def __repr__(self) -> str:
+        """A short summary, not the arrays: algorithm, env, seed, iterations, best reward,
+        archive fill, and where the run saved its checkpoints and metrics."""
+        return f"TrainResult({summary(self.config, self.metrics, np.asarray(self.archive.valid), self.resumed_from)})"
+
+
+def summary(config: Config, metrics: dict[str, np.ndarray], valid: np.ndarray, resumed_from: int | None) -> str:
+    """What :meth:`TrainResult.__repr__` shows, from a run's config, metrics rows and archive mask."""
+    best = metrics.get("best_reward")
+    done = 0 if best is None else len(best)
+    total = selection.num_iterations(selection.get(config.algo), config)
+    parts = [f"algo={config.algo!r}, env={config.env!r}, seed={config.seed}", f"iterations={done} of {total}"]
+    if done:
+        parts.append(f"best_reward={float(np.asarray(best)[-1]):.4g}")
+    parts.append(f"archive={int(np.sum(valid))} of {np.size(valid)} slots filled")
+    if resumed_from is not None:
+        parts.append(f"resumed_from={resumed_from}")
+    saved = [f"{name}={getattr(config, name)!r}" for name in ("checkpoint_dir", "metrics_path", "tensorboard_dir")
+             if getattr(config, name) is not None]
+    parts.append(", ".join(saved) if saved else "not saved (edocs_jax.report.write_results saves it)")
+    return ", ".join(parts)
+
 
 def resolve(config: Config, env: Any) -> Config:
     """Fills the task-dependent ``None`` fields from the env's defaults, and labels the run

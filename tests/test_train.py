@@ -57,6 +57,24 @@ def test_train_returns_the_documented_result():
     np.testing.assert_array_equal(m["episodes"], config.archive_size + per_iteration * np.arange(1, iterations + 1))
     np.testing.assert_array_equal(m["nominal_env_steps"], m["episodes"] * config.episode_length)
     assert np.all(m["env_steps"] <= m["nominal_env_steps"])
+    # A short summary, not the arrays.
+    assert repr(result) == (
+        f"TrainResult(algo='edocs', env='point_maze', seed=0, iterations={iterations} of {iterations}, "
+        f"best_reward={float(archive.rewards[archive.valid].max()):.4g}, archive={int(archive.valid.sum())} of 8 "
+        "slots filled, not saved (edocs_jax.report.write_results saves it))"
+    )
+    # README's roll-out of the best policy: one episode from another reset key ends near the
+    # behaviour the archive holds for it (the point maze's start moves a little with the key).
+    from edocs_jax.rollout import run_episodes
+    from edocs_jax.train import build
+
+    ctx, _ = build(result.config)
+    episode = run_episodes(ctx.env, ctx.policy, result.best_params[None], result.state.obs_stats,
+                           jax.random.split(jax.random.key(0), 1), ctx.config.episode_length)
+    slot = int(np.argmax(np.where(archive.valid, archive.rewards, -np.inf)))
+    np.testing.assert_array_equal(result.best_params, archive.params[slot])
+    distance = np.linalg.norm(np.asarray(episode.descriptors[0]) - archive.descriptors[slot])
+    assert distance < result.config.insert_threshold
 
 
 class EndsAtStep:
