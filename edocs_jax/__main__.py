@@ -41,27 +41,18 @@ import textwrap
 from pathlib import Path
 from typing import Annotated, Any, Literal, Optional
 
+import numpy as np
 import tyro
 
 from edocs_jax import config as config_lib
 from edocs_jax.config import Config
+from edocs_jax.report import DISPLAY_NAMES
 
-# How the summary names the algorithms (the paper's spelling).
-DISPLAY_NAMES = {
-    "edocs": "EDO-CS",
-    "vanilla_es": "Vanilla ES",
-    "nsr_es": "NSR-ES",
-    "cvt_es": "CVT-ES",
-    "me_es": "ME-ES",
-    "dvd_es": "DvD-ES",
-    "qd_rl": "QD-RL",
-    "edo_dos_pair": "EDO-DOS (pair)",
-    "edo_dos_det": "EDO-DOS (det)",
-}
 # Envs cheap enough that the main job's comparison run costs seconds (``--compare auto``).
 COMPARE_AUTO_ENVS = ("point_maze",)
 # Files of a results folder that ``--overwrite`` replaces (report.write_results' and the stream).
-RESULT_FILES = ("metrics.json", "metrics.csv", "archive.json", "archive.png", "curve.png", "metrics.jsonl")
+RESULT_FILES = ("metrics.json", "metrics.csv", "archive.json", "archive.png", "curve.png", "metrics.jsonl",
+                "comparison.png")
 # What each file holds, for the list printed at the end.
 FILE_NOTES = {
     "metrics_jsonl": "one line of metrics per iteration, written as the run went",
@@ -70,6 +61,7 @@ FILE_NOTES = {
     "archive_json": "the final archive's rewards and behaviours, the resolved config, timings",
     "archive_png": "the archive's behaviours over the task, coloured by reward",
     "curve_png": "best and mean archive reward against environment steps",
+    "comparison_png": "this run's archive beside the comparison run's, on one colour scale",
 }
 
 
@@ -627,6 +619,7 @@ def _main(argv: list[str]) -> Path:
             saved = checkpoint.steps(folder)
             raise Stopped(stopped.signum, None, None, saved[-1] if saved else None, folder) from None
         lines.append(summary_line(baseline, baseline_final, ", at the same budget,"))
+        paths["comparison_png"] = write_comparison(out, baseline_out, env)
     print()
     print("\n".join(lines))
     print(f"\n{DISPLAY_NAMES.get(config.algo, config.algo)}'s results in {out}/:")
@@ -636,6 +629,24 @@ def _main(argv: list[str]) -> Path:
     if other is not None:
         print(f"{DISPLAY_NAMES.get(other, other)}'s in {baseline_out}/ (--compare none skips that run).")
     return out
+
+
+def write_comparison(out: Path, baseline_out: Path, env: Any) -> Path:
+    """``comparison.png`` in ``out``: the main run's archive beside the comparison run's
+    (each from its folder's ``archive.json``), on one colour scale."""
+    from edocs_jax import report
+
+    runs = []
+    for folder in (out, baseline_out):
+        stored = json.loads((folder / "archive.json").read_text())
+        name = report.display_name(stored["config"]["algo"])
+        runs.append((name, np.asarray(stored["descriptors"], float).reshape(len(stored["rewards"]), -1),
+                     np.asarray(stored["rewards"], float)))
+    config = json.loads((out / "archive.json").read_text())["config"]
+    title = f"{runs[0][0]} and {runs[1][0]} at the same budget on {config['env']}, seed {config['seed']}"
+    path = out / "comparison.png"
+    report.atomic_write(path, report.figure_png(report.comparison_figure(runs, env, title)))
+    return path
 
 
 def usage_error(message: str) -> None:

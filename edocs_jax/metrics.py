@@ -62,6 +62,47 @@ class MetricsHistory:
         return {k: v[: self.count] for k, v in self.arrays.items()}
 
 
+class CompileNotice:
+    """One line on stderr while a run compiles, its seconds counting up on a terminal
+    (``compiling the warm-up and the loop … 00:12``), left in place when done: the tens of
+    seconds before the first progress bar are XLA compiling, not a hang.
+
+    Use it as a context manager around the compiling; ``enabled=False`` shows nothing.
+    """
+
+    def __init__(self, desc: str = "compiling the warm-up and the loop (XLA, once per process)", enabled: bool = True):
+        import sys
+        import threading
+
+        self.bar = None
+        self.stop = threading.Event()
+        self.thread = None
+        if not enabled:
+            return
+        self.bar = tqdm(total=None, desc=desc, bar_format="{desc} … {elapsed}", leave=True, dynamic_ncols=True)
+        if sys.stderr.isatty():  # a log file gets the first and the last line only
+            self.thread = threading.Thread(target=self._tick, daemon=True, name="edocs-compile-notice")
+            self.thread.start()
+
+    def _tick(self) -> None:
+        while not self.stop.wait(0.5):
+            self.bar.refresh()
+
+    def close(self) -> None:
+        self.stop.set()
+        if self.thread is not None:
+            self.thread.join()
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+    def __enter__(self) -> CompileNotice:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+
 class ProgressBar:
     """A tqdm bar: iterations (or runs, for a sweep), env steps, env steps/s, best reward,
     archive size.

@@ -15,6 +15,24 @@ from typing import Any
 
 import numpy as np
 
+# How results name the algorithms (the paper's spelling); the command line's summary too.
+DISPLAY_NAMES = {
+    "edocs": "EDO-CS",
+    "vanilla_es": "Vanilla ES",
+    "nsr_es": "NSR-ES",
+    "cvt_es": "CVT-ES",
+    "me_es": "ME-ES",
+    "dvd_es": "DvD-ES",
+    "qd_rl": "QD-RL",
+    "edo_dos_pair": "EDO-DOS (pair)",
+    "edo_dos_det": "EDO-DOS (det)",
+}
+
+
+def display_name(algo: str) -> str:
+    """The paper's name of an algorithm (``edocs`` -> EDO-CS); an unknown name as it is."""
+    return DISPLAY_NAMES.get(algo, algo)
+
 
 def atomic_write(path: Path, data: str | bytes) -> None:
     """Writes ``data`` to ``path`` through a temporary file and an atomic rename."""
@@ -128,7 +146,7 @@ def outcome(final: dict[str, Any]) -> str | None:
 
 
 def _run_title(config: Any) -> str:
-    return f"{config.algo} on {config.env}, seed {config.seed}"
+    return f"{display_name(config.algo)} on {config.env}, seed {config.seed}"
 
 
 def _figure():
@@ -140,48 +158,121 @@ def _figure():
     return plt
 
 
-def _png(fig) -> bytes:
+def figure_png(fig) -> bytes:
     buffer = io.BytesIO()
     fig.savefig(buffer, format="png", dpi=110, bbox_inches="tight")
     _figure().close(fig)
     return buffer.getvalue()
 
 
+def reward_norm(env: Any, *rewards: np.ndarray) -> Any:
+    """The colour scale of archive plots: the task's ``reward_scale`` (low, high) when it has
+    one, so that every run's plot of the task reads alike, else the range of ``rewards`` (all
+    the runs drawn on one scale); colours past either end take the end's colour."""
+    from matplotlib.colors import Normalize
+
+    scale = getattr(env, "reward_scale", None)
+    if scale is not None:
+        return Normalize(float(scale[0]), float(scale[1]))
+    values = np.concatenate([np.ravel(np.asarray(r, float)) for r in rewards] or [np.zeros(0)])
+    values = values[np.isfinite(values)]
+    if not len(values):
+        return Normalize(0.0, 1.0)
+    low, high = float(values.min()), float(values.max())
+    return Normalize(low, high if high > low else low + 1.0)
+
+
 def plot_archive(archive: Any, env: Any, title: str = "archive") -> bytes:
     """:func:`archive_figure` as PNG bytes."""
-    return _png(archive_figure(archive, env, title))
+    return figure_png(archive_figure(archive, env, title))
 
 
 def archive_figure(archive: Any, env: Any, title: str = "archive") -> Any:
-    """The archive's behaviours over the task (as the paper's Figure 4), coloured by reward.
+    """The archive's behaviours over the task (as the paper's Figure 4), coloured by reward on
+    :func:`reward_norm`'s scale.
 
     Only the first two descriptor dimensions are drawn; the env's ``draw(ax)`` (walls,
     goal), when it has one, goes underneath; the legend goes below the axes, off the points.
     """
     plt = _figure()
     fig, ax = plt.subplots(figsize=(5, 5))
+    valid = np.asarray(archive.valid)
+    rewards = np.asarray(archive.rewards)[valid]
+    points = draw_archive(ax, np.asarray(archive.descriptors)[valid], rewards, env, reward_norm(env, rewards))
+    if points is not None:
+        fig.colorbar(points, ax=ax, label="reward", shrink=0.8, extend="both")
+    ax.set_title(f"{title}: {len(rewards)} policies in the archive")
+    _legend_below(ax, [ax])
+    return fig
+
+
+def draw_archive(ax: Any, descriptors: np.ndarray, rewards: np.ndarray, env: Any, norm: Any) -> Any:
+    """One archive's behaviours onto ``ax``: the env's drawing, the points coloured by reward on
+    ``norm``, the best policy ringed; returns the points' collection (None: nothing drawn)."""
     if hasattr(env, "draw"):
         env.draw(ax)
-    valid = np.asarray(archive.valid)
-    descriptors = np.asarray(archive.descriptors)[valid]
-    rewards = np.asarray(archive.rewards)[valid]
-    if descriptors.shape[1] >= 2 and len(rewards):
-        points = ax.scatter(descriptors[:, 0], descriptors[:, 1], c=rewards, cmap="viridis", edgecolors="k", zorder=3)
-        fig.colorbar(points, ax=ax, label="reward", shrink=0.8)
+    _pad_limits(ax)
+    points = None
+    if descriptors.ndim == 2 and descriptors.shape[1] >= 2 and len(rewards):
+        points = ax.scatter(descriptors[:, 0], descriptors[:, 1], c=rewards, cmap="viridis", norm=norm,
+                            edgecolors="k", zorder=3)
         best = int(np.argmax(rewards))
-        ax.scatter(
-            *descriptors[best, :2], marker="*", s=250, c="red", edgecolors="k", zorder=4, label="best policy"
-        )
+        # A ring around the best policy's point, not a filled marker: the goal's star stays in
+        # sight when the best policy ends on it.
+        ax.scatter(*descriptors[best, :2], marker="o", s=260, facecolors="none", edgecolors="red", linewidths=2,
+                   zorder=4, label="best policy")
+    for line in ax.get_lines():  # the env's markers (goal, start) above the points
+        line.set_zorder(5)
     ax.set_xlabel("behaviour 1 (final x)")
     ax.set_ylabel("behaviour 2 (final y)")
-    ax.set_title(f"{title}: {len(rewards)} policies in the archive")
-    # Every labelled thing (the env's walls, goal, start; the best policy) gets an entry, so
-    # that the goal's marker is not read against the colour scale of rewards; below the axes
-    # and their x label, where no point can be (inside, it covered some).
+    return points
+
+
+def _pad_limits(ax: Any, fraction: float = 0.05) -> None:
+    """Widens the axes' limits (the env's bounds, when it draws) by ``fraction`` of their span
+    each side, so that markers at the bounds are not cut by the plot's edge."""
+    if not ax.get_autoscale_on():
+        for get, set_ in ((ax.get_xlim, ax.set_xlim), (ax.get_ylim, ax.set_ylim)):
+            low, high = get()
+            pad = fraction * (high - low)
+            set_(low - pad, high + pad)
+    else:
+        ax.margins(fraction)
+
+
+def _legend_below(ax: Any, axes: list[Any]) -> None:
+    """Every labelled thing of ``ax`` (the env's walls, goal, start; the best policy) gets an
+    entry, so that the goal's marker is not read against the colour scale of rewards; below
+    the axes and their x label, where no point can be (inside, it covered some)."""
     handles = ax.get_legend_handles_labels()[0]
     if handles:
         ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=min(len(handles), 4), fontsize="small",
                   frameon=False)
+
+
+def comparison_figure(runs: list[tuple[str, np.ndarray, np.ndarray]], env: Any, title: str = "") -> Any:
+    """Archives side by side on one colour scale: ``runs`` holds each run's (title, behaviours
+    (l, d), rewards (l,)) of its valid slots. The main job's picture of the paper's point:
+    what EDO-CS's archive covers that Vanilla ES's, at the same budget, does not."""
+    plt = _figure()
+    fig, axes = plt.subplots(1, len(runs), figsize=(4.6 * len(runs) + 0.8, 5.2), squeeze=False, layout="constrained")
+    axes = list(axes[0])
+    norm = reward_norm(env, *(rewards for _, _, rewards in runs))
+    points = None
+    for ax, (name, descriptors, rewards) in zip(axes, runs):
+        drawn = draw_archive(ax, np.asarray(descriptors), np.asarray(rewards), env, norm)
+        points = drawn if drawn is not None else points
+        ax.set_title(f"{name}: {len(rewards)} policies")
+    for ax in axes[1:]:
+        ax.set_ylabel("")
+    if points is not None:
+        fig.colorbar(points, ax=axes, label="reward (one scale for all)", shrink=0.8, extend="both")
+    handles, labels = axes[0].get_legend_handles_labels()
+    if handles:
+        fig.legend(handles, labels, loc="outside lower center", ncol=min(len(handles), 4), fontsize="small",
+                   frameon=False)
+    if title:
+        fig.suptitle(title, fontsize="large")
     return fig
 
 
@@ -197,4 +288,4 @@ def plot_curve(metrics: dict[str, np.ndarray], title: str = "learning curve") ->
     ax.set_title(f"{title}: archive reward")
     ax.legend()
     ax.grid(alpha=0.3)
-    return _png(fig)
+    return figure_png(fig)

@@ -39,6 +39,7 @@ from edocs_jax.archive import Archive
 from edocs_jax.config import Config, bandit_arms
 from edocs_jax.loop import Context, LoopState, iteration, warm_up
 from edocs_jax.metrics import (
+    CompileNotice,
     JsonlSink,
     MetricsHistory,
     ProgressBar,
@@ -598,10 +599,11 @@ def drive(
         if store is not None:
             signature = seeds_signature(ctx, seeds, arms, algos) if seeds_axis else checkpoint_lib.run_signature(ctx)
         abstract_state = lambda: jax.eval_shape(warm_fn, keys)  # noqa: E731
-        restored = restore_run(store, signature, resume, keys, abstract_state, chunk_fn, timings, seeds_axis)
-        state, history, compiling = start_run(ctx, warm_fn, chunk_fn, keys, restored, timings)
-        done = last_saved = iterations_done(state, seeds_axis)
-        chunk = compiling.result()
+        with CompileNotice(enabled=not config.quiet):
+            restored = restore_run(store, signature, resume, keys, abstract_state, chunk_fn, timings, seeds_axis)
+            state, history, compiling = start_run(ctx, warm_fn, chunk_fn, keys, restored, timings)
+            done = last_saved = iterations_done(state, seeds_axis)
+            chunk = compiling.result()
         timings["to_compiled_loop_s"] = time.perf_counter() - started
         # The JSONL stream opens once the loop is ready to run: a run stopped while it
         # compiles leaves no empty metrics file behind.

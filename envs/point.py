@@ -134,6 +134,10 @@ class PointMaze(PointMass):
     """
 
     goal = (0.7, 0.0)
+    # The colour scale of archive plots (edocs_jax.report.reward_norm), the same for every run:
+    # a return d(0) - d(T) is at most d(0) = 1.0 (the start to the goal) and at least d(0)
+    # minus the farthest corner's distance from the goal, about -0.97.
+    reward_scale = (-1.0, 1.0)
     # Ending 0.1 apart is a different behaviour; finer thresholds fill the archive with
     # near-copies of the trapped policy and slow the escape.
     insert_threshold = 0.1

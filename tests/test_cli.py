@@ -114,7 +114,8 @@ def test_the_main_job_says_what_each_algorithm_reached_and_never_overwrites(tmp_
     summary = [line for line in lines if any(w in line for w in words)]
     assert len(summary) == 2, text
     assert summary[0].startswith("EDO-CS ") and summary[1].startswith("Vanilla ES, at the same budget, ")
-    for name in ("metrics.jsonl", "metrics.json", "metrics.csv", "archive.json", "archive.png", "curve.png"):
+    for name in ("metrics.jsonl", "metrics.json", "metrics.csv", "archive.json", "archive.png", "curve.png",
+                 "comparison.png"):
         assert (out / name).is_file() and f"  {name} " in text
     final = json.loads((out / "metrics.json").read_text())
     assert final["archive_any_past_wall"][-1] in (0.0, 1.0)

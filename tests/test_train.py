@@ -239,6 +239,72 @@ def test_the_archive_plots_legend_lies_off_the_points_and_the_axes():
     plt.close("all")
 
 
+def test_the_archive_plots_name_the_algorithm_and_share_the_tasks_colour_scale():
+    import types
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from edocs_jax import report
+
+    run = types.SimpleNamespace(algo="vanilla_es", env="point_maze", seed=3)
+    assert report._run_title(run) == "Vanilla ES on point_maze, seed 3"
+    maze = envs.make("point_maze")
+    assert maze.reward_scale == (-1.0, 1.0)
+    # Two archives of different reward ranges: one colour scale, the task's.
+    corners = np.array([[-1.0, -1.0], [1.0, 1.0], [0.7, 0.0]], np.float32)  # the square's corners, the goal
+    scales = []
+    for rewards in (np.array([0.1, 0.2, 0.3]), np.array([-0.9, 0.5, 0.97])):
+        archive = types.SimpleNamespace(valid=np.ones(3, bool), descriptors=corners, rewards=rewards)
+        fig = report.archive_figure(archive, maze)
+        ax = fig.axes[0]
+        points = ax.collections[-2]  # the archive's points; the last collection is the best policy's ring
+        scales.append((points.norm.vmin, points.norm.vmax))
+        # Markers at the square's bounds lie inside the axes, not on their edge.
+        (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+        assert x0 < -1.05 and x1 > 1.05 and y0 < -1.05 and y1 > 1.05
+        # The best policy is ringed (no fill), under the goal's star.
+        ring = ax.collections[-1]
+        assert ring.get_label() == "best policy" and len(ring.get_facecolor()) == 0
+        np.testing.assert_allclose(ring.get_offsets(), corners[[int(np.argmax(rewards))]])
+        goal = next(line for line in ax.get_lines() if line.get_label() == "goal")
+        assert goal.get_zorder() > ring.get_zorder() > points.get_zorder()
+        plt.close(fig)
+    assert scales == [(-1.0, 1.0), (-1.0, 1.0)]
+    # A task without a scale of its own: the range of every run drawn.
+    assert (report.reward_norm(object(), [0.1, 0.2], [-0.5, np.nan]).vmin,
+            report.reward_norm(object(), [0.1, 0.2], [-0.5, np.nan]).vmax) == (-0.5, 0.2)
+
+
+def test_the_comparison_figure_sets_both_archives_side_by_side_on_one_scale():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from edocs_jax import report
+
+    runs = [("EDO-CS", np.array([[0.7, 0.0], [0.9, 0.3]]), np.array([0.97, 0.5])),
+            ("Vanilla ES", np.array([[0.3, 0.0]]), np.array([0.6]))]
+    four_peaks = envs.make("four_peaks")  # no reward_scale: the runs' range
+    fig = report.comparison_figure(runs, four_peaks, "the point")
+    maps = [ax for ax in fig.axes if ax.get_title()]
+    assert [ax.get_title() for ax in maps] == ["EDO-CS: 2 policies", "Vanilla ES: 1 policies"]
+    from matplotlib.collections import PathCollection
+
+    points = [c for ax in maps for c in ax.collections
+              if isinstance(c, PathCollection) and c.get_label() != "best policy"]
+    assert [len(c.get_offsets()) for c in points] == [2, 1]
+    norms = {(c.norm.vmin, c.norm.vmax) for c in points}
+    assert norms == {(0.5, 0.97)}
+    assert len(fig.axes) == 3  # the two maps and one colour bar
+    assert fig.get_suptitle() == "the point"
+    assert report.figure_png(fig).startswith(b"\x89PNG")
+    plt.close("all")
+
+
 class NoDescriptor:
     """Breaks the contract: State.info has no descriptor."""
 
