@@ -234,3 +234,18 @@ def test_the_installed_script_exits_0_and_a_repeated_command_shows_the_finished_
     assert not any("archive.png" in line for line in lines)  # only the files that are there
     assert sorted(p.name for p in folder.iterdir()) == ["archive.json", "metrics.json"]  # nothing written
 
+
+
+def test_the_seconds_of_compiling_are_said_on_screen(capsys):
+    """Before the first progress bar a run compiles for tens of seconds: one line says so."""
+    from edocs_jax.metrics import CompileNotice
+
+    with CompileNotice():
+        pass
+    err = capsys.readouterr().err
+    lines = [line for line in err.replace("\r", "\n").splitlines() if line.strip()]
+    assert lines and all(line.startswith("compiling the warm-up and the loop (XLA, once per process) … 00:0")
+                         for line in lines), err
+    with CompileNotice(enabled=False):
+        pass
+    assert capsys.readouterr().err == ""
