@@ -330,57 +330,128 @@ def table(records: list[dict[str, Any]]) -> str:
     return header + "\n".join(lines) + ("\n\n" + "\n".join(notes) if notes else "") + "\n"
 
 
+# Panel titles of the curves, in words (a metric not named here: its name without underscores).
+METRIC_TITLES = {
+    "best_reward": "best reward in the archive",
+    "archive_min_goal_distance": "closest archived policy's distance to the goal",
+    "best_policy_goal_distance": "best policy's distance to the goal",
+    "archive_any_reached_goal": "share of seeds whose archive reached the goal",
+    "best_policy_reached_goal": "share of seeds whose best policy reached the goal",
+    "archive_any_past_wall": "share of seeds whose archive got past the wall",
+    "best_policy_past_wall": "share of seeds whose best policy got past the wall",
+    "archive_max_fwd": "best forward score in the archive",
+    "archive_max_bwd": "best backward score in the archive",
+    "best_policy_fwd": "best policy's forward score",
+    "best_policy_bwd": "best policy's backward score",
+}
+
+
+def metric_is_share(metric: str) -> bool:
+    """Whether a metric is 0 or 1 per seed (reached the goal, got past the wall), so that its
+    mean over seeds is the share of seeds."""
+    return metric.startswith("archive_any_") or metric.endswith(("_reached_goal", "_past_wall"))
+
+
+def metric_title(metric: str) -> str:
+    """A metric's panel title in words."""
+    return METRIC_TITLES.get(metric, metric.replace("_", " "))
+
+
+def curve_panels(series: dict[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray]], env: str) -> tuple[
+    list[str], list[str]
+]:
+    """The metrics that get a panel, and notes on the others: a metric that is one constant in
+    every run and seed (no run reached the goal, say) gets a note instead, as does one whose
+    every curve equals an earlier panel's (on the point maze the best policy is often the
+    closest one): a flat or repeated panel says nothing a sentence does not."""
+    panels: list[str] = []
+    notes: list[str] = []
+    labels = sorted({label for label, _ in series})
+    for metric in metric_directions(env):
+        curves_of_metric = [series[(label, metric)] for label in labels if (label, metric) in series]
+        if not curves_of_metric:
+            continue
+        means = np.concatenate([mean for _, mean, _ in curves_of_metric])
+        stds = np.concatenate([std for _, _, std in curves_of_metric])
+        if np.all(means == means[0]) and np.all(stds == 0):
+            notes.append(f"{metric_title(metric)}: {means[0]:.3g} in every run and seed")
+            continue
+        same = next(
+            (
+                panel
+                for panel in panels
+                if all(
+                    (label, panel) in series
+                    and np.array_equal(series[(label, panel)][1], series[(label, metric)][1])
+                    and np.array_equal(series[(label, panel)][2], series[(label, metric)][2])
+                    for label in labels
+                    if (label, metric) in series
+                )
+            ),
+            None,
+        )
+        if same is not None:
+            notes.append(f"{metric_title(metric)}: the same curves as the {metric_title(same)}")
+            continue
+        panels.append(metric)
+    return panels or ["best_reward"], notes
+
+
 def curves(records: list[dict[str, Any]], env: str, path: Path) -> None:
+    """Learning curves of every run of ``env`` (mean ± std over seeds against env steps), one
+    panel per metric, two panels a row; written as a PNG to ``path``."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from edocs_jax.report import display_name
+
     # (label, metric) -> (env steps, mean over seeds, std over seeds)
     series: dict[tuple[str, str], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+    seeds = set()
     for record in records:
         if record["run"].env != env or "metrics" not in record:
             continue
         per_seed = record["metrics"]
+        seeds.add(len(per_seed))
         first = max(m["env_steps"][0] for m in per_seed)
         grid = np.linspace(first, min(m["env_steps"][-1] for m in per_seed), 200)
+        label = record["run"].label.replace(record["run"].algo, display_name(record["run"].algo), 1)
         for metric in metric_directions(env):
             if metric in per_seed[0]:
                 ys = np.stack([np.interp(grid, m["env_steps"], m[metric]) for m in per_seed])
-                series[(record["run"].label, metric)] = (grid, ys.mean(0), ys.std(0))
-    # A metric that is one constant in every run and seed (no run reached the goal, say) gets
-    # no panel of its own, only a note: a flat line says nothing a sentence does not.
-    metrics, constant = [], []
-    for metric in metric_directions(env):
-        curves_of_metric = [(mean, std) for (_, m), (_, mean, std) in series.items() if m == metric]
-        if not curves_of_metric:
-            continue
-        means = np.concatenate([mean for mean, _ in curves_of_metric])
-        stds = np.concatenate([std for _, std in curves_of_metric])
-        if np.all(means == means[0]) and np.all(stds == 0):
-            constant.append(f"{metric} = {means[0]:.3g}")
-        else:
-            metrics.append(metric)
-    metrics = metrics or ["best_reward"]
-    fig, axes = plt.subplots(1, len(metrics), figsize=(5 * len(metrics), 3.6), squeeze=False)
-    colours = {}
+                series[(label, metric)] = (grid, ys.mean(0), ys.std(0))
+    metrics, notes = curve_panels(series, env)
+    columns = min(2, len(metrics))
+    rows = -(-len(metrics) // columns)
+    fig, axes = plt.subplots(rows, columns, figsize=(6.5 * columns, 4.2 * rows), squeeze=False, layout="constrained")
+    colours: dict[str, Any] = {}
     for (label, metric), (grid, mean, std) in series.items():
         if metric not in metrics:
             continue
-        ax = axes[0][metrics.index(metric)]
+        i = metrics.index(metric)
+        ax = axes[i // columns][i % columns]
         (line,) = ax.plot(grid, mean, label=label, color=colours.get(label))
         colours[label] = line.get_color()
-        ax.fill_between(grid, mean - std, mean + std, color=line.get_color(), alpha=0.2)
-    for ax, metric in zip(axes[0], metrics):
+        if not metric_is_share(metric):  # a share of seeds has no spread worth a band (it would pass 0 and 1)
+            ax.fill_between(grid, mean - std, mean + std, color=line.get_color(), alpha=0.2)
+    for i, metric in enumerate(metrics):
+        ax = axes[i // columns][i % columns]
         ax.set_xlabel("env steps")
-        ax.set_ylabel(metric)
-        ax.set_title(f"{env}: {metric}")
-        ax.legend(fontsize="small")  # on every panel: each may be read (or cropped) alone
-    if constant:
-        fig.suptitle(f"the same in every run and seed: {', '.join(constant)}", fontsize="small")
-    fig.tight_layout()
+        ax.set_title(metric_title(metric), fontsize="large")
+        ax.grid(alpha=0.3)
+        if metric_is_share(metric):
+            ax.set_ylim(-0.05, 1.05)
+    for j in range(len(metrics), rows * columns):
+        axes[j // columns][j % columns].set_visible(False)
+    handles, labels = axes[0][0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 5), fontsize="medium")
+    count = "/".join(str(n) for n in sorted(seeds)) or "0"
+    title = f"{env}: learning curves, mean (± std where a band is drawn) over {count} seeds"
+    fig.suptitle(title + ("\n" + "; ".join(notes) if notes else ""), fontsize="x-large")
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
@@ -412,5 +483,25 @@ def main(sweep: Sweep) -> Path:
     return sweep.results_dir
 
 
+def parse_command_line(argv: list[str] | None = None) -> Sweep:
+    """The command line as a :class:`Sweep`; ``--help`` shows each field's docstring as one
+    paragraph, which tyro wraps to the terminal (it would keep the source's line breaks)."""
+    import typing
+
+    from edocs_jax.__main__ import field_docs
+
+    docs, hints = field_docs(Sweep), typing.get_type_hints(Sweep, include_extras=True)
+    fields = []
+    for field in dataclasses.fields(Sweep):
+        kind = hints[field.name]
+        if field.name in docs:
+            kind = Annotated[kind, tyro.conf.arg(help=docs[field.name])]
+        fields.append((field.name, kind, dataclasses.field(default=field.default)))
+    options = dataclasses.make_dataclass("Sweep", fields, frozen=True)
+    options.__doc__ = Sweep.__doc__
+    parsed = tyro.cli(options, args=argv, prog="experiments/sweep.py")
+    return Sweep(**{field.name: getattr(parsed, field.name) for field in dataclasses.fields(Sweep)})
+
+
 if __name__ == "__main__":
-    main(tyro.cli(Sweep))
+    main(parse_command_line())

@@ -164,6 +164,62 @@ def test_help_is_plain_words_naming_the_valid_names(capsys):
     assert "Environment names, any of: " + ", ".join(envs.names()) + "." in text
 
 
+def test_help_wraps_each_option_as_one_paragraph(capsys, monkeypatch):
+    """The command line's --help: a docstring's own line breaks (mid-phrase) are not kept."""
+    monkeypatch.setenv("COLUMNS", "240")  # wide enough for every paragraph on one line
+    with pytest.raises(SystemExit) as exit_:
+        sweep.parse_command_line(["--help"])
+    assert exit_.value.code == 0
+    lines = [line.strip("│ ") for line in capsys.readouterr().out.splitlines()]
+    assert any(line.startswith("T, ES generations of the whole run, all reproduced policies together (the paper: "
+                               "3000, Config.num_generations); None: the preset's.") for line in lines)
+    assert any("checkpoints/ and continue a run that was killed from its last checkpoint when the sweep" in line
+               for line in lines)
+    parsed = sweep.parse_command_line(["--quick", "--seeds", "3", "4"])
+    assert parsed == sweep.Sweep(quick=True, seeds=(3, 4))
+
+
+def series_of(curves_by_label: dict[str, dict[str, list[float]]]) -> dict:
+    grid = np.arange(3.0)
+    return {(label, metric): (grid, np.asarray(mean), np.zeros(3)) for label, metrics in curves_by_label.items()
+            for metric, mean in metrics.items()}
+
+
+def test_the_curves_drop_flat_and_repeated_panels_into_the_title():
+    distance = {"A": [0.5, 0.3, 0.1], "B": [0.5, 0.4, 0.4]}
+    series = series_of({label: {"best_reward": [0.1, 0.5, 0.9 if label == "A" else 0.6],
+                                "archive_min_goal_distance": d, "best_policy_goal_distance": d,
+                                "archive_any_reached_goal": [0.0, 0.0, 0.0]} for label, d in distance.items()})
+    panels, notes = sweep.curve_panels(series, "point_maze")
+    assert panels == ["best_reward", "archive_min_goal_distance"]
+    assert notes == [
+        "best policy's distance to the goal: the same curves as the closest archived policy's distance to the goal",
+        "share of seeds whose archive reached the goal: 0 in every run and seed",
+    ]
+    # One curve of B differs: a panel of its own.
+    series[("B", "best_policy_goal_distance")] = (np.arange(3.0), np.array([0.5, 0.4, 0.3]), np.zeros(3))
+    assert sweep.curve_panels(series, "point_maze")[0] == [
+        "best_reward", "archive_min_goal_distance", "best_policy_goal_distance"]
+    assert sweep.metric_title("archive_any_past_wall") == "share of seeds whose archive got past the wall"
+    assert sweep.metric_title("some_new_metric") == "some new metric"
+
+
+def test_the_curves_figure_has_two_panels_a_row_and_a_readable_title(tmp_path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib import image
+
+    metrics = {"env_steps": [1.0, 2.0, 3.0], "best_reward": [0.1, 0.5, 0.9],
+               "archive_min_goal_distance": [0.5, 0.3, 0.1],
+               "best_policy_goal_distance": [0.6, 0.3, 0.1], "archive_any_past_wall": [0.0, 1.0, 1.0]}
+    records = [{"run": sweep.Run("point_maze", "edocs", ()), "metrics": [metrics, metrics]}]
+    path = tmp_path / "curves.png"
+    sweep.curves(records, "point_maze", path)
+    height, width = image.imread(path).shape[:2]
+    assert width < 1600 and 0.6 < height / width < 1.2  # 4 panels: 2 by 2, not 4 in a row
+
+
 @pytest.mark.parametrize("flag, value, message", [
     ("envs", "pointmaze", "--envs: unknown env 'pointmaze'; known: ant, ant_bwd"),
     ("algos", "edo_cs", "--algos: unknown algorithm 'edo_cs'; known: cvt_es, dvd_es"),
