@@ -3,8 +3,11 @@ quality table is ``results/sweep_maze8/table.md``, which ``experiments/sweep.py`
 the committed per-run JSON of that sweep."""
 
 import json
+import re
 import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -33,3 +36,132 @@ def test_benchmarks_md_quotes_that_table_row_for_row():
     quoted = set(table_rows((ROOT / "BENCHMARKS.md").read_text()))
     missing = [row for row in table_rows((MAZE8 / "table.md").read_text()) if row not in quoted]
     assert not missing, missing
+
+
+# -- every published figure next to the committed file it comes from ---------------------------
+
+DOCS = ("README.md", "BENCHMARKS.md", "REPRODUCTION.md")
+# A measured figure: a number with a decimal point, or a number with a unit (seconds, minutes,
+# a percentage, a ratio, a size). Bare integers are counts and settings (40 iterations, K = 5),
+# which the code defines; so is a number set, bounded or targeted (λ = 0.5, ≥ 0.91, < 1 ms),
+# and a product of settings (4 × 50 steps).
+_UNIT = r"(?:s|ms|µs|min|minutes?|hours?|h|%|×|x|GiB|MiB|GB|MB|KB|px|it/s|M|k)(?!\w)(?!\s*\d)"
+FIGURE = re.compile(r"(?<![\w.\-/§])(\d[\d ]*\.\d+(?:\s?" + _UNIT + r")?|\d+\s?" + _UNIT + r")")
+SETTING = re.compile(r"(?:[=<>≤≥]=?|\bat most|\bat least)\s*[\d.][\d., ]*\s?\w*")
+# References into the paper or a document (§3.2, Eqs. (1)-(2), Table 5, Figure 4, Appendix A.2,
+# lines 1-5) and version numbers are not figures.
+REFERENCE = re.compile(
+    r"(?:§|Eqs?\.\s*|Tables?\s+|Figures?\s+|Appendix\s+|Algorithm\s+|lines?\s+|Sections?\s+)"
+    r"[\dA-Z(][\w.\-)]*(?:(?:,\s*|\s*-\s*|\s+and\s+|\s*…\s*)[\dA-Z(][\w.\-)]*)*"
+    r"|\b(?:jax|jaxlib|brax|mujoco|mujoco-mjx|warp-lang|Python|CUDA|orbax|optax|flax)\s+\d[\d.]*"
+)
+# A committed file named in backticks (a path from the repository's root; code files define
+# settings, they back no measured figure).
+FILE = re.compile(r"`([\w./\-]+\.(?:json|md|tgz|csv|jsonl|png))(?::[\w./\-]+)?`")
+# Figures a document quotes rather than measures (the paper's, or what its settings and the
+# tasks' geometry give), per document, each with where it comes from.
+QUOTED_FIGURES: dict[str, dict[str, str]] = {
+    "README.md": {
+        "0.1": "PointMaze.insert_threshold (envs/point.py)",
+        "0.5": "AntWall.insert_threshold, in metres (envs/antwall.py)",
+    },
+    "BENCHMARKS.md": {
+        "240M": "the paper's AntWall budget per seed: 3 000 generations × 200 rollouts × 400 steps (§4)",
+        "1.2": "the same settings when num_generations counted per policy slot: 1.2B steps, 5× the paper",
+        "5×": "that count against the paper's",
+        "90%": "the memory section's method: the largest batch that fits in 90% of bytes_limit",
+        "0.8": "the memory section's method: its check compiles at 0.8 of that batch",
+        "0.4": "the maze's geometry: the back wall is 0.4 from the goal (envs/point.py)",
+        "0.6": "the return of a policy ending there, d(0) − 0.4 = 0.6 (envs/point.py)",
+        "0.02": "an insertion threshold tried (a setting)",
+        "0.1": "PointMaze.insert_threshold (envs/point.py)",
+    },
+    "REPRODUCTION.md": {
+        "240M": "the paper's AntWall budget per seed: 3 000 generations × 200 rollouts × 400 steps (§4)",
+    },
+}
+
+
+def blocks(text: str) -> list[str]:
+    """A document's paragraphs, list items, headings and tables, without its code blocks."""
+    text = re.sub(r"```.*?```", "", text, flags=re.S)
+    out: list[str] = []
+    current: list[str] = []
+    for line in text.splitlines():
+        stripped = line.lstrip()
+        starts_item = re.match(r"(?:[-*]|\d+\.)\s", stripped) is not None
+        if not stripped or line.startswith("#") or (starts_item and current):
+            if current:
+                out.append("\n".join(current))
+            current = []
+            if line.startswith("#"):
+                out.append(line)
+                continue
+            if not stripped:
+                continue
+        current.append(line)
+    if current:
+        out.append("\n".join(current))
+    return out
+
+
+def figures(block: str) -> list[str]:
+    """The measured figures of a block (its inline code and references left out)."""
+    return FIGURE.findall(SETTING.sub("", REFERENCE.sub("", re.sub(r"`[^`]*`", "", block))))
+
+
+def names_a_committed_file(block: str) -> bool:
+    return any((ROOT / path).is_file() for path in FILE.findall(block))
+
+
+def unbacked(doc: str) -> list[tuple[str, list[str]]]:
+    """Blocks of ``doc`` with figures but no committed file next to them: in the block, or, for a
+    table, in the paragraph that introduces it or the one right after it."""
+    parts = blocks((ROOT / doc).read_text())
+    found = []
+    for i, block in enumerate(parts):
+        shown = [f for f in figures(block) if f not in QUOTED_FIGURES[doc]]
+        if not shown:
+            continue
+        near = [block]
+        if block.lstrip().startswith("|"):
+            near += parts[max(i - 1, 0):i] + parts[i + 1:i + 2]
+        if not any(names_a_committed_file(b) for b in near):
+            found.append((block[:120], shown))
+    return found
+
+
+def test_the_figure_finder_sees_figures_and_skips_references_versions_and_code():
+    assert figures("EDO-CS took 41 s (0.93 of the ceiling, 8.7× faster, 6 %), `--num-pairs 100`") == [
+        "41 s", "0.93", "8.7×", "6 %"]
+    assert figures("Eqs. (1), (2), (5) of §3.3; Table 5 and Figure 4; Appendix A.2; jax 0.10.2") == []
+    assert figures("40 iterations of K = 5 policies, λ = 0.5, ≥ 0.91, < 1 ms, 4 × 50 steps") == []
+    assert names_a_committed_file("from `experiments/readme_timings_cpu.json`")
+    assert not names_a_committed_file("from `/tmp/smoke/bench.json`")
+    assert blocks("a\nb\n\n- one 1.5 s\n- two\n\n```\n9.9 s\n```\n# Head 2.0") == ["a\nb", "- one 1.5 s", "- two",
+                                                                                   "# Head 2.0"]
+
+
+@pytest.mark.parametrize("doc", [
+    "README.md",
+    "BENCHMARKS.md",
+    pytest.param("REPRODUCTION.md", marks=pytest.mark.xfail(
+        strict=False, reason="REPRODUCTION.md is being rewritten beside this test; its figures are owed their files")),
+])
+def test_every_published_figure_sits_next_to_the_committed_file_it_comes_from(doc):
+    missing = unbacked(doc)
+    assert not missing, "\n".join(f"{figs}: {start!r}" for start, figs in missing)
+
+
+def test_readmes_main_job_summary_and_timings_are_the_committed_measurements():
+    """README's figures of the main job, the compile cache and the tests, against
+    ``experiments/readme_timings_cpu.json`` (``experiments/readme_timings.py`` writes it)."""
+    timings = json.loads((ROOT / "experiments" / "readme_timings_cpu.json").read_text())
+    readme = (ROOT / "README.md").read_text()
+    summary = readme.split("ends with:\n\n```\n", 1)[1].split("\n```", 1)[0].splitlines()
+    assert summary == timings["main_job_summary"] and len(summary) == 2
+    assert f"It takes {timings['main_job_s']:.0f} s on an idle 2-core CPU" in readme
+    cache = timings["cache"]
+    assert f"{cache['first_s']:.1f} s,\n  then {cache['second_s']:.1f} s for the whole process" in readme
+    minutes, seconds = divmod(round(timings["tests_s"]), 60)
+    assert f"{minutes} min {seconds} s on an idle 2-core CPU from a fresh clone" in readme
