@@ -435,6 +435,7 @@ def run_one(
         clear_results(out, default_checkpoints)
     elif args.overwrite and default and not resume:  # an unfinished run's checkpoints, replaced as asked
         clear_results(out, default_checkpoints)
+    check_output_folders(config)
     check_checkpoints(config, resume, default)
     check_devices(resolved)
     print(budget_line(resolved), flush=True)
@@ -471,16 +472,35 @@ def check_devices(config: Config) -> None:
 
 def check_results_dir(results_dir: Path) -> None:
     """``--results-dir`` is a folder this process can write into, made if missing."""
-    if results_dir.exists() and not results_dir.is_dir():
-        raise UsageError(f"--results-dir {results_dir}: is a file, not a folder; name a folder (made if missing).")
+    check_folder("--results-dir", results_dir)
+
+
+def check_folder(flag: str, folder: Path) -> None:
+    """``folder`` (given as ``flag``) is a folder this process can write into, made if missing."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise UsageError(f"{flag} {folder}: is a file, not a folder; name a folder (made if missing).")
     try:
-        results_dir.mkdir(parents=True, exist_ok=True)
+        folder.mkdir(parents=True, exist_ok=True)
     except OSError as error:
         reason = error.strerror or type(error).__name__
-        message = f"--results-dir {results_dir}: cannot make the folder ({reason}); name a writable folder."
-        raise UsageError(message) from None
-    if not os.access(results_dir, os.W_OK | os.X_OK):
-        raise UsageError(f"--results-dir {results_dir}: this user cannot write into it; name a writable folder.")
+        raise UsageError(f"{flag} {folder}: cannot make the folder ({reason}); name a writable folder.") from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UsageError(f"{flag} {folder}: this user cannot write into it; name a writable folder.")
+
+
+def check_output_folders(config: Config) -> None:
+    """The folders a run writes into, besides its results folder, can be written: said before
+    anything compiles rather than as an OSError from the loop's first save."""
+    if config.checkpoint_dir is not None:
+        check_folder("--checkpoint-dir", Path(config.checkpoint_dir))
+    if config.tensorboard_dir is not None:
+        check_folder("--tensorboard-dir", Path(config.tensorboard_dir))
+    if config.metrics_path is not None:
+        path = Path(config.metrics_path)
+        if path.is_dir():
+            raise UsageError(f"--metrics-path {path}: is a folder; name a file (JSONL, appended to).")
+        check_folder("--metrics-path's folder", path.parent)
 
 
 def checkpoint_interval(config: Config) -> int:

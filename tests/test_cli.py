@@ -62,6 +62,15 @@ def test_a_users_mistake_is_a_one_line_error_in_the_command_lines_words(capsys, 
     assert f"--results-dir {tmp_path / 'a_file' / 'sub'}: cannot make the folder (Not a directory)" in message
     message = error_of(["--results-dir", "/proc/nope", *TINY_FLAGS], capsys)
     assert "--results-dir /proc/nope: cannot make the folder (No such file or directory)" in message
+    # The run's other output folders, before anything compiles.
+    message = error_of([*common, "--checkpoint-dir", str(tmp_path / "a_file")], capsys)
+    assert f"--checkpoint-dir {tmp_path / 'a_file'}: is a file, not a folder" in message
+    message = error_of([*common, "--metrics-path", "/proc/nope/m.jsonl"], capsys)
+    assert "--metrics-path's folder /proc/nope: cannot make the folder (No such file or directory)" in message
+    message = error_of([*common, "--metrics-path", str(tmp_path)], capsys)
+    assert f"--metrics-path {tmp_path}: is a folder; name a file" in message
+    message = error_of([*common, "--tensorboard-dir", str(tmp_path / "a_file")], capsys)
+    assert f"--tensorboard-dir {tmp_path / 'a_file'}: is a file, not a folder" in message
     message = error_of([*common, "--resume"], capsys)
     assert "--resume: there is no checkpoint to continue from" in message and "--auto-resume" in message
     assert "resume=" not in message
