@@ -481,6 +481,53 @@ class StopSignals:
         self._restore()
 
 
+class CompileSignals:
+    """A ``with`` block around a run's compiling in which SIGINT and SIGTERM stop the run.
+
+    The handler raises :class:`RunInterrupted` at once, and also notes the signal: a signal
+    that lands while Python runs a garbage-collection callback (XLA registers one, and
+    compiling collects) raises inside it, where Python prints the exception and drops it,
+    and the run would go on as if no Ctrl-C had come. :meth:`check`, called between the
+    compiling's steps, raises it again then. On other threads than the main one the block
+    changes nothing (no handler can be set there)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, enabled: bool = True):
+        self.enabled = enabled and threading.current_thread() is threading.main_thread()
+        self.received: int | None = None
+        self.previous: dict[int, Any] = {}
+
+    def __enter__(self) -> CompileSignals:
+        if self.enabled:
+            for signum in self.SIGNALS:
+                self.previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.received = signum
+        raise RunInterrupted(signum)
+
+    def check(self) -> None:
+        """Raises :class:`RunInterrupted` if a signal came (its first raise may have been dropped)."""
+        if self.received is not None:
+            raise RunInterrupted(self.received)
+
+    def wait(self, future: concurrent.futures.Future, poll_s: float = 0.25) -> Any:
+        """``future``'s result, checking for a signal while it is not done."""
+        while True:
+            self.check()
+            try:
+                return future.result(timeout=poll_s)
+            except concurrent.futures.TimeoutError:
+                continue
+
+    def __exit__(self, *exc: Any) -> None:
+        for signum, handler in self.previous.items():
+            signal.signal(signum, signal.SIG_DFL if handler is None else handler)  # None: set outside Python
+        self.previous = {}
+
+
 @dataclasses.dataclass
 class Driven:
     """What :func:`drive` returns: the final state, the metrics rows (one row per iteration,
@@ -599,11 +646,13 @@ def drive(
         if store is not None:
             signature = seeds_signature(ctx, seeds, arms, algos) if seeds_axis else checkpoint_lib.run_signature(ctx)
         abstract_state = lambda: jax.eval_shape(warm_fn, keys)  # noqa: E731
-        with CompileNotice(enabled=not config.quiet):
+        with CompileNotice(enabled=not config.quiet), CompileSignals() as interrupts:
             restored = restore_run(store, signature, resume, keys, abstract_state, chunk_fn, timings, seeds_axis)
+            interrupts.check()
             state, history, compiling = start_run(ctx, warm_fn, chunk_fn, keys, restored, timings)
             done = last_saved = iterations_done(state, seeds_axis)
-            chunk = compiling.result()
+            chunk = interrupts.wait(compiling)
+            interrupts.check()
         timings["to_compiled_loop_s"] = time.perf_counter() - started
         # The JSONL stream opens once the loop is ready to run: a run stopped while it
         # compiles leaves no empty metrics file behind.

@@ -305,3 +305,41 @@ def test_overwrite_replaces_an_unfinished_runs_checkpoints(tmp_path, monkeypatch
     with pytest.raises(Called):
         cli.main([*argv, "--overwrite"])
     assert not folder.exists()
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_a_ctrl_c_dropped_inside_a_gc_callback_still_stops_the_compiling():
+    """A Ctrl-C while a run compiles can land in a garbage-collection callback (XLA has one),
+    where Python drops the exception it raises: the run would compile on and train to its end.
+    The compiling's block notes the signal and raises it again between steps."""
+    import concurrent.futures
+    import gc
+
+    from edocs_jax.train import CompileSignals, RunInterrupted
+
+    previous = signal.getsignal(signal.SIGINT)
+    fired = []
+
+    def callback(phase, info):
+        if phase == "start" and not fired:
+            fired.append(True)
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(1000):  # the handler runs here, inside the callback, and its raise is dropped
+                pass
+
+    gc.callbacks.append(callback)
+    try:
+        with CompileSignals() as interrupts:
+            gc.collect()
+            assert fired and interrupts.received == signal.SIGINT  # the run did not stop by itself
+            with pytest.raises(RunInterrupted) as stop:
+                interrupts.check()
+    finally:
+        gc.callbacks.remove(callback)
+    assert stop.value.signum == signal.SIGINT and stop.value.exit_code == 130
+    assert signal.getsignal(signal.SIGINT) is previous
+    # Waiting on the loop's compile returns its result when no signal came.
+    with CompileSignals() as interrupts:
+        done = concurrent.futures.Future()
+        done.set_result("compiled")
+        assert interrupts.wait(done) == "compiled"
