@@ -41,27 +41,18 @@ import textwrap
 from pathlib import Path
 from typing import Annotated, Any, Literal, Optional
 
+import numpy as np
 import tyro
 
 from edocs_jax import config as config_lib
 from edocs_jax.config import Config
+from edocs_jax.report import DISPLAY_NAMES
 
-# How the summary names the algorithms (the paper's spelling).
-DISPLAY_NAMES = {
-    "edocs": "EDO-CS",
-    "vanilla_es": "Vanilla ES",
-    "nsr_es": "NSR-ES",
-    "cvt_es": "CVT-ES",
-    "me_es": "ME-ES",
-    "dvd_es": "DvD-ES",
-    "qd_rl": "QD-RL",
-    "edo_dos_pair": "EDO-DOS (pair)",
-    "edo_dos_det": "EDO-DOS (det)",
-}
 # Envs cheap enough that the main job's comparison run costs seconds (``--compare auto``).
 COMPARE_AUTO_ENVS = ("point_maze",)
 # Files of a results folder that ``--overwrite`` replaces (report.write_results' and the stream).
-RESULT_FILES = ("metrics.json", "metrics.csv", "archive.json", "archive.png", "curve.png", "metrics.jsonl")
+RESULT_FILES = ("metrics.json", "metrics.csv", "archive.json", "archive.png", "curve.png", "metrics.jsonl",
+                "comparison.png")
 # What each file holds, for the list printed at the end.
 FILE_NOTES = {
     "metrics_jsonl": "one line of metrics per iteration, written as the run went",
@@ -70,6 +61,7 @@ FILE_NOTES = {
     "archive_json": "the final archive's rewards and behaviours, the resolved config, timings",
     "archive_png": "the archive's behaviours over the task, coloured by reward",
     "curve_png": "best and mean archive reward against environment steps",
+    "comparison_png": "this run's archive beside the comparison run's, on one colour scale",
 }
 
 
@@ -284,22 +276,33 @@ def config_differences(stored: dict[str, Any], config: Config) -> list[str]:
     ]
 
 
-def finished_run_message(folder: Path, config: Config) -> str:
-    """Why a folder holding a finished run is not written again: the same run, or what differs."""
+def stored_config(folder: Path) -> dict[str, Any] | None:
+    """The config a finished run in ``folder`` recorded in its ``archive.json`` (None: none readable)."""
     try:
         stored = json.loads((folder / "archive.json").read_text())["config"]
     except (OSError, ValueError, KeyError, TypeError):
-        stored = None
+        return None
+    return stored if isinstance(stored, dict) else None
+
+
+def finished_run_message(folder: Path, config: Config) -> str | None:
+    """Why a folder holding a finished run is not written again: it holds another config's run,
+    or one whose config is not recorded; None when it holds this very run (shown, not run again)."""
+    stored = stored_config(folder)
     options = "pass --overwrite to replace them, or --name NAME to write another folder"
     if stored is None:
-        return f"{folder}/ already holds the finished results of a run whose config is not recorded: {options}"
+        return f"{folder}/ already holds the finished results of a run whose config is not recorded: {options}."
     differences = config_differences(stored, config)
     if differences:
-        return f"{folder}/ already holds the finished results of another config ({'; '.join(differences)}): {options}"
-    return (
-        f"{folder}/ already holds the finished results of this run (the same config and seed give the same "
-        "result): pass --overwrite to run it again, or --name NAME to write another folder"
-    )
+        return f"{folder}/ already holds the finished results of another config ({'; '.join(differences)}): {options}."
+    return None
+
+
+def existing_results(folder: Path) -> dict[str, Path]:
+    """The result files a finished run left in ``folder`` (keys as :func:`edocs_jax.report.write_results`')."""
+    return {
+        name.replace(".", "_"): folder / name for name in RESULT_FILES if (folder / name).is_file()
+    }
 
 
 def run_folder(results_dir: Path, config: Config, name: str | None = None) -> Path:
@@ -362,7 +365,7 @@ def budget_line(config: Config) -> str:
     return (
         f"{DISPLAY_NAMES.get(config.algo, config.algo)} on {config.env}, seed {config.seed}: {iterations} iterations "
         f"of {per_iteration}T' = {config.generations_per_iteration} ES generations ({total} in all), "
-        f"{2 * config.num_pairs} perturbations each"
+        f"each generation n = {config.num_pairs} antithetic pairs"
     )
 
 
@@ -418,11 +421,23 @@ def run_one(
         if not checkpoints:  # the comparison: the same config and seed give the same result, so it stands
             return out, report.final_metrics(out), {}
         if not args.overwrite:
-            raise UsageError(finished_run_message(out, resolved))
+            refusal = finished_run_message(out, resolved)
+            if refusal is not None:
+                raise UsageError(refusal)
+            # This very run, finished: the same config and seed give the same result, so the
+            # command shows it instead of running it again (a repeated command succeeds).
+            print(
+                f"{out}/ already holds the finished results of this run (the same config and seed give the same "
+                "result); --overwrite runs it again.",
+                flush=True,
+            )
+            return out, report.final_metrics(out), existing_results(out)
         clear_results(out, default_checkpoints)
     elif args.overwrite and default and not resume:  # an unfinished run's checkpoints, replaced as asked
         clear_results(out, default_checkpoints)
+    check_output_folders(config)
     check_checkpoints(config, resume, default)
+    check_devices(resolved)
     print(budget_line(resolved), flush=True)
     try:
         result = train(config, env, resume=resume)
@@ -441,6 +456,51 @@ def run_one(
     if config.metrics_path is not None:
         paths = {"metrics_jsonl": Path(config.metrics_path), **paths}
     return out, {k: v[-1] for k, v in result.metrics.items() if v.ndim == 1}, paths
+
+
+def check_devices(config: Config) -> None:
+    """``--devices`` can split the run's rollouts on this machine (said before anything compiles)."""
+    from edocs_jax import sharding
+    from edocs_jax.selection import get
+
+    batch = get(config.algo).num_parents(config) * 2 * config.num_pairs
+    try:
+        sharding.resolve_devices(config.devices, batch)
+    except ValueError as error:
+        raise UsageError(str(error).replace("Config.devices = ", "--devices ")) from None
+
+
+def check_results_dir(results_dir: Path) -> None:
+    """``--results-dir`` is a folder this process can write into, made if missing."""
+    check_folder("--results-dir", results_dir)
+
+
+def check_folder(flag: str, folder: Path) -> None:
+    """``folder`` (given as ``flag``) is a folder this process can write into, made if missing."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise UsageError(f"{flag} {folder}: is a file, not a folder; name a folder (made if missing).")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        reason = error.strerror or type(error).__name__
+        raise UsageError(f"{flag} {folder}: cannot make the folder ({reason}); name a writable folder.") from None
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UsageError(f"{flag} {folder}: this user cannot write into it; name a writable folder.")
+
+
+def check_output_folders(config: Config) -> None:
+    """The folders a run writes into, besides its results folder, can be written: said before
+    anything compiles rather than as an OSError from the loop's first save."""
+    if config.checkpoint_dir is not None:
+        check_folder("--checkpoint-dir", Path(config.checkpoint_dir))
+    if config.tensorboard_dir is not None:
+        check_folder("--tensorboard-dir", Path(config.tensorboard_dir))
+    if config.metrics_path is not None:
+        path = Path(config.metrics_path)
+        if path.is_dir():
+            raise UsageError(f"--metrics-path {path}: is a folder; name a file (JSONL, appended to).")
+        check_folder("--metrics-path's folder", path.parent)
 
 
 def checkpoint_interval(config: Config) -> int:
@@ -501,7 +561,13 @@ def cpu_note(env_name: str, platform: str) -> str | None:
     )
 
 
-def main(argv: list[str] | None = None) -> Path:
+def main(argv: list[str] | None = None) -> None:
+    """The command line (``python -m edocs_jax``, the ``edocs-train`` script): :func:`run`, whose
+    results folder it drops, so that the script's ``sys.exit(main())`` exits 0 on success."""
+    run(argv)
+
+
+def run(argv: list[str] | None = None) -> Path:
     """Parses the command line, runs it, prints the summary; returns the results folder.
 
     SIGTERM is turned into the exception that Ctrl-C raises, so that both stop the run
@@ -558,6 +624,7 @@ def _main(argv: list[str]) -> Path:
         print(note, file=sys.stderr, flush=True)
     resume = "auto" if args.auto_resume else args.resume
     other = compare_algo(args, config)
+    check_results_dir(args.results_dir)
     out, final, paths = run_one(args, config, env, resume, checkpoints=True)
     lines = [summary_line(config, final)]
     if other is not None:
@@ -572,6 +639,7 @@ def _main(argv: list[str]) -> Path:
             saved = checkpoint.steps(folder)
             raise Stopped(stopped.signum, None, None, saved[-1] if saved else None, folder) from None
         lines.append(summary_line(baseline, baseline_final, ", at the same budget,"))
+        paths["comparison_png"] = write_comparison(out, baseline_out, env)
     print()
     print("\n".join(lines))
     print(f"\n{DISPLAY_NAMES.get(config.algo, config.algo)}'s results in {out}/:")
@@ -581,6 +649,24 @@ def _main(argv: list[str]) -> Path:
     if other is not None:
         print(f"{DISPLAY_NAMES.get(other, other)}'s in {baseline_out}/ (--compare none skips that run).")
     return out
+
+
+def write_comparison(out: Path, baseline_out: Path, env: Any) -> Path:
+    """``comparison.png`` in ``out``: the main run's archive beside the comparison run's
+    (each from its folder's ``archive.json``), on one colour scale."""
+    from edocs_jax import report
+
+    runs = []
+    for folder in (out, baseline_out):
+        stored = json.loads((folder / "archive.json").read_text())
+        name = report.display_name(stored["config"]["algo"])
+        runs.append((name, np.asarray(stored["descriptors"], float).reshape(len(stored["rewards"]), -1),
+                     np.asarray(stored["rewards"], float)))
+    config = json.loads((out / "archive.json").read_text())["config"]
+    title = f"{runs[0][0]} and {runs[1][0]} at the same budget on {config['env']}, seed {config['seed']}"
+    path = out / "comparison.png"
+    report.atomic_write(path, report.figure_png(report.comparison_figure(runs, env, title)))
+    return path
 
 
 def usage_error(message: str) -> None:

@@ -38,6 +38,7 @@ import dataclasses
 import json
 import os
 import re
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -233,6 +234,29 @@ def steps(directory: str | os.PathLike) -> list[int]:
     return sorted(int(s) for s in _orbax().utils.checkpoint_steps(path.absolute()))
 
 
+def _is_closed_loop_noise(unraisable: Any) -> bool:
+    """Whether an unraisable exception is asyncio's "Event loop is closed", raised when orbax's
+    tensorstore reads, still in flight after a failed restore closed orbax's event loop, call
+    back into it; each would print a traceback around the run's one-line error."""
+    error = unraisable.exc_value
+    return isinstance(error, RuntimeError) and str(error) == "Event loop is closed"
+
+
+def quiet_closed_loop_callbacks() -> None:
+    """Drops the "Event loop is closed" tracebacks of a failed restore (only those: every other
+    unraisable exception goes to the hook there was). Installed once per process."""
+    previous = sys.unraisablehook
+    if getattr(previous, "drops_closed_loop_noise", False):
+        return
+
+    def hook(unraisable: Any) -> None:
+        if not _is_closed_loop_noise(unraisable):
+            previous(unraisable)
+
+    hook.drops_closed_loop_noise = True  # type: ignore[attr-defined]
+    sys.unraisablehook = hook
+
+
 def _first_line(error: BaseException, limit: int = 300) -> str:
     text = str(error).strip().splitlines()
     text = text[0] if text else ""
@@ -310,7 +334,7 @@ class Checkpointer:
         ocp = _orbax()
         available = self.steps()
         if not available:
-            raise CheckpointError(f"no complete checkpoint in {self.directory}")
+            raise CheckpointError(f"No complete checkpoint in {self.directory}.")
         try:
             restored = self._manager.restore(available[-1], args=ocp.args.Composite(history=ocp.args.StandardRestore()))
         except Exception as error:  # noqa: BLE001 - any failure means an unreadable checkpoint
@@ -330,26 +354,25 @@ class Checkpointer:
         available = self.steps()
         if not available:
             raise CheckpointError(
-                f"no checkpoint to resume from in {self.directory}: it holds no complete checkpoint; "
-                "start the run with resume=False (or resume='auto')"
+                f"No checkpoint to resume from in {self.directory}: it holds no complete checkpoint; "
+                "start the run with resume=False (or resume='auto')."
             )
         step = available[-1] if step is None else int(step)
         if step not in available:
-            raise CheckpointError(f"no checkpoint of iteration {step} in {self.directory}; there are {available}")
+            raise CheckpointError(f"No checkpoint of iteration {step} in {self.directory}; there are {available}.")
         meta = self.read_meta(step)
         changed = differences(meta["signature"], signature)
         if changed:
             may_differ = ", ".join(sorted(RESUMABLE_FIELDS))
             raise CheckpointError(
-                f"cannot resume from {self.directory / str(step)}: the config differs from the checkpoint's in "
-                f"fields that change the computation:\n  " + "\n  ".join(changed) + "\n"
-                f"Resume with the checkpoint's values, or start afresh in another checkpoint_dir. "
-                f"Fields that may differ on resume: {may_differ}."
+                f"Cannot resume from {self.directory / str(step)}: the config differs from the checkpoint's in "
+                f"fields that change the computation ({'; '.join(changed)}). Resume with the checkpoint's values, "
+                f"or start afresh in another checkpoint_dir. Fields that may differ on resume: {may_differ}."
             )
         if meta.get("key_impl") != impl:
             raise CheckpointError(
-                f"cannot resume from {self.directory / str(step)}: its PRNG keys are {meta.get('key_impl')!r}, "
-                f"this run's are {impl!r} (jax_default_prng_impl)"
+                f"Cannot resume from {self.directory / str(step)}: its PRNG keys are {meta.get('key_impl')!r}, "
+                f"this run's are {impl!r} (jax_default_prng_impl)."
             )
         return step, meta
 
@@ -371,16 +394,16 @@ class Checkpointer:
                 f"{len(saved)} arrays in the checkpoint, {len(wanted)} now",
             )
             raise CheckpointError(
-                f"cannot resume from {self.directory / str(step)}: its loop state has another layout than this "
-                f"run's (written by another version of the code, or for another env): {mismatch}"
+                f"Cannot resume from {self.directory / str(step)}: its loop state has another layout than this "
+                f"run's (written by another version of the code, or for another env): {mismatch}."
             )
         rows = int(meta["iteration"])
         saved_names = set(meta.get("metrics", {}))
         sources, unrecorded = metric_sources(set(metric_rows), saved_names)
         if set(sources.values()) != saved_names or set(sources) | unrecorded != set(metric_rows):
             raise CheckpointError(
-                f"cannot resume from {self.directory / str(step)}: its metrics {sorted(saved_names)} "
-                f"are not this run's {sorted(metric_rows)} (written by another version of the code)"
+                f"Cannot resume from {self.directory / str(step)}: its metrics {sorted(saved_names)} "
+                f"are not this run's {sorted(metric_rows)} (written by another version of the code)."
             )
         state_target = {
             f"leaf_{i:05d}": jax.ShapeDtypeStruct(tuple(leaf["shape"]), np.dtype(leaf["dtype"]))
@@ -415,14 +438,15 @@ class Checkpointer:
         return Restored(state=state, metrics=metrics, step=step, meta=meta)
 
     def _unreadable(self, step: int, error: BaseException) -> CheckpointError:
+        quiet_closed_loop_callbacks()  # the reads that failed may still call back: no tracebacks
         earlier = [s for s in self.steps() if s < step]
         hint = (
-            f"delete {self.directory / str(step)} to resume from iteration {earlier[-1]}"
+            f"Delete {self.directory / str(step)} to resume from iteration {earlier[-1]}"
             if earlier
-            else "there is no earlier checkpoint; start afresh with resume=False in an empty checkpoint_dir"
+            else "There is no earlier checkpoint; start afresh with resume=False in an empty checkpoint_dir"
         )
         return CheckpointError(
-            f"the checkpoint {self.directory / str(step)} (iteration {step}) could not be read; it is corrupt "
+            f"The checkpoint {self.directory / str(step)} (iteration {step}) could not be read; it is corrupt "
             f"or incomplete ({_first_line(error)}). {hint}."
         )
 

@@ -39,6 +39,7 @@ from edocs_jax.archive import Archive
 from edocs_jax.config import Config, bandit_arms
 from edocs_jax.loop import Context, LoopState, iteration, warm_up
 from edocs_jax.metrics import (
+    CompileNotice,
     JsonlSink,
     MetricsHistory,
     ProgressBar,
@@ -76,6 +77,28 @@ class TrainResult:
         """Flat parameters of the best archived policy."""
         rewards = np.where(self.archive.valid, self.archive.rewards, -np.inf)
         return np.asarray(self.archive.params[int(np.argmax(rewards))])
+
+    def __repr__(self) -> str:
+        """A short summary, not the arrays: algorithm, env, seed, iterations, best reward,
+        archive fill, and where the run saved its checkpoints and metrics."""
+        return f"TrainResult({summary(self.config, self.metrics, np.asarray(self.archive.valid), self.resumed_from)})"
+
+
+def summary(config: Config, metrics: dict[str, np.ndarray], valid: np.ndarray, resumed_from: int | None) -> str:
+    """What :meth:`TrainResult.__repr__` shows, from a run's config, metrics rows and archive mask."""
+    best = metrics.get("best_reward")
+    done = 0 if best is None else len(best)
+    total = selection.num_iterations(selection.get(config.algo), config)
+    parts = [f"algo={config.algo!r}, env={config.env!r}, seed={config.seed}", f"iterations={done} of {total}"]
+    if done:
+        parts.append(f"best_reward={float(np.asarray(best)[-1]):.4g}")
+    parts.append(f"archive={int(np.sum(valid))} of {np.size(valid)} slots filled")
+    if resumed_from is not None:
+        parts.append(f"resumed_from={resumed_from}")
+    saved = [f"{name}={getattr(config, name)!r}" for name in ("checkpoint_dir", "metrics_path", "tensorboard_dir")
+             if getattr(config, name) is not None]
+    parts.append(", ".join(saved) if saved else "not saved (edocs_jax.report.write_results saves it)")
+    return ", ".join(parts)
 
 
 def resolve(config: Config, env: Any) -> Config:
@@ -469,6 +492,53 @@ class StopSignals:
         self._restore()
 
 
+class CompileSignals:
+    """A ``with`` block around a run's compiling in which SIGINT and SIGTERM stop the run.
+
+    The handler raises :class:`RunInterrupted` at once, and also notes the signal: a signal
+    that lands while Python runs a garbage-collection callback (XLA registers one, and
+    compiling collects) raises inside it, where Python prints the exception and drops it,
+    and the run would go on as if no Ctrl-C had come. :meth:`check`, called between the
+    compiling's steps, raises it again then. On other threads than the main one the block
+    changes nothing (no handler can be set there)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, enabled: bool = True):
+        self.enabled = enabled and threading.current_thread() is threading.main_thread()
+        self.received: int | None = None
+        self.previous: dict[int, Any] = {}
+
+    def __enter__(self) -> CompileSignals:
+        if self.enabled:
+            for signum in self.SIGNALS:
+                self.previous[signum] = signal.signal(signum, self._handle)
+        return self
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        self.received = signum
+        raise RunInterrupted(signum)
+
+    def check(self) -> None:
+        """Raises :class:`RunInterrupted` if a signal came (its first raise may have been dropped)."""
+        if self.received is not None:
+            raise RunInterrupted(self.received)
+
+    def wait(self, future: concurrent.futures.Future, poll_s: float = 0.25) -> Any:
+        """``future``'s result, checking for a signal while it is not done."""
+        while True:
+            self.check()
+            try:
+                return future.result(timeout=poll_s)
+            except concurrent.futures.TimeoutError:
+                continue
+
+    def __exit__(self, *exc: Any) -> None:
+        for signum, handler in self.previous.items():
+            signal.signal(signum, signal.SIG_DFL if handler is None else handler)  # None: set outside Python
+        self.previous = {}
+
+
 @dataclasses.dataclass
 class Driven:
     """What :func:`drive` returns: the final state, the metrics rows (one row per iteration,
@@ -592,10 +662,13 @@ def drive(
         if store is not None:
             signature = seeds_signature(ctx, seeds, arms, algos) if seeds_axis else checkpoint_lib.run_signature(ctx)
         abstract_state = lambda: jax.eval_shape(warm_fn, keys)  # noqa: E731
-        restored = restore_run(store, signature, resume, keys, abstract_state, chunk_fn, timings, seeds_axis)
-        state, history, compiling = start_run(ctx, warm_fn, chunk_fn, keys, restored, timings)
-        done = last_saved = iterations_done(state, seeds_axis)
-        chunk = compiling.result()
+        with CompileNotice(enabled=not config.quiet), CompileSignals() as interrupts:
+            restored = restore_run(store, signature, resume, keys, abstract_state, chunk_fn, timings, seeds_axis)
+            interrupts.check()
+            state, history, compiling = start_run(ctx, warm_fn, chunk_fn, keys, restored, timings)
+            done = last_saved = iterations_done(state, seeds_axis)
+            chunk = interrupts.wait(compiling)
+            interrupts.check()
         timings["to_compiled_loop_s"] = time.perf_counter() - started
         # The JSONL stream opens once the loop is ready to run: a run stopped while it
         # compiles leaves no empty metrics file behind.

@@ -231,8 +231,8 @@ def test_ctrl_c_on_the_command_line_saves_and_the_printed_command_resumes(tmp_pa
     # The printed command continues it, to exactly the uninterrupted run's results.
     command = shlex.split(lines[0].split("Continue with: ")[1])
     assert command[:3] == ["python", "-m", "edocs_jax"] and command[-1] == "--resume"
-    assert cli.main(command[3:]) == folder.parent
-    reference = cli.main(["--results-dir", str(tmp_path / "whole"), *FLAGS])
+    assert cli.run(command[3:]) == folder.parent
+    reference = cli.run(["--results-dir", str(tmp_path / "whole"), *FLAGS])
     assert results_of(folder.parent) == results_of(reference)
     assert (folder.parent / "metrics.jsonl").read_text() == (reference / "metrics.jsonl").read_text()
 
@@ -263,7 +263,7 @@ def test_a_run_stopped_before_its_first_checkpoint_leaves_nothing(tmp_path, monk
 
 
 def test_checkpoint_every_saves_into_the_results_folder(tmp_path):
-    out = cli.main(["--results-dir", str(tmp_path), *FLAGS, "--num-generations", "60", "--checkpoint-every", "2"])
+    out = cli.run(["--results-dir", str(tmp_path), *FLAGS, "--num-generations", "60", "--checkpoint-every", "2"])
     assert checkpoint.steps(out / "checkpoints") == [2, 4]
 
 
@@ -300,3 +300,41 @@ def test_overwrite_replaces_an_unfinished_runs_checkpoints(tmp_path, monkeypatch
     with pytest.raises(Called):
         cli.main([*argv, "--overwrite"])
     assert not folder.exists()
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
+def test_a_ctrl_c_dropped_inside_a_gc_callback_still_stops_the_compiling():
+    """A Ctrl-C while a run compiles can land in a garbage-collection callback (XLA has one),
+    where Python drops the exception it raises: the run would compile on and train to its end.
+    The compiling's block notes the signal and raises it again between steps."""
+    import concurrent.futures
+    import gc
+
+    from edocs_jax.train import CompileSignals, RunInterrupted
+
+    previous = signal.getsignal(signal.SIGINT)
+    fired = []
+
+    def callback(phase, info):
+        if phase == "start" and not fired:
+            fired.append(True)
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(1000):  # the handler runs here, inside the callback, and its raise is dropped
+                pass
+
+    gc.callbacks.append(callback)
+    try:
+        with CompileSignals() as interrupts:
+            gc.collect()
+            assert fired and interrupts.received == signal.SIGINT  # the run did not stop by itself
+            with pytest.raises(RunInterrupted) as stop:
+                interrupts.check()
+    finally:
+        gc.callbacks.remove(callback)
+    assert stop.value.signum == signal.SIGINT and stop.value.exit_code == 130
+    assert signal.getsignal(signal.SIGINT) is previous
+    # Waiting on the loop's compile returns its result when no signal came.
+    with CompileSignals() as interrupts:
+        done = concurrent.futures.Future()
+        done.set_result("compiled")
+        assert interrupts.wait(done) == "compiled"
