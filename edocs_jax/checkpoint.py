@@ -136,13 +136,19 @@ LEGACY_ARCHIVE_NAMES = {
 """The old names of the bundled tasks' archive-wide scores, for reading old histories without
 the run's env (:meth:`Checkpointer.read_history`)."""
 
+ADDED_METRICS = frozenset({"coverage", "qd_score", "reached_goal", "cluster_labels"})
+"""Metrics that checkpoints written before them lack (the QD figures of :mod:`edocs_jax.qd`,
+the best policy's goal, EDO-CS's cluster labels): such a checkpoint resumes, and their rows
+before its iteration are unrecorded (NaN; -1 for the integer labels)."""
+
 
 def metric_sources(wanted: set[str], saved: set[str]) -> tuple[dict[str, str], set[str]]:
     """Which stored metric each of this run's metrics is restored from, and which of them a
     checkpoint of the older names did not record.
 
     A metric stored under its own name is read from it; ``archive_<r>_x`` absent from an
-    older checkpoint is read from its ``best_x``, and ``best_policy_x`` is then unrecorded.
+    older checkpoint is read from its ``best_x``, and ``best_policy_x`` is then unrecorded;
+    one of :data:`ADDED_METRICS` absent from it is unrecorded.
     """
     sources, unrecorded = {}, set()
     for name in sorted(wanted):
@@ -154,7 +160,14 @@ def metric_sources(wanted: set[str], saved: set[str]) -> tuple[dict[str, str], s
             sources[name] = f"best_{archive['score']}"
         elif best_policy and f"best_{best_policy['score']}" in saved:
             unrecorded.add(name)
+        elif name in ADDED_METRICS:
+            unrecorded.add(name)
     return sources, unrecorded
+
+
+def unrecorded_value(dtype: Any) -> float:
+    """What the rows of a metric a checkpoint did not record hold: NaN, or -1 for integers."""
+    return np.nan if np.issubdtype(np.dtype(dtype), np.floating) else -1
 
 
 # -- the state as flat arrays ---------------------------------------------------------------
@@ -406,7 +419,7 @@ class Checkpointer:
         metrics = {
             k: np.asarray(items["history"][sources[k]])
             if sources.get(k) in history_target
-            else np.full((rows, *s.shape), np.nan if k in unrecorded else 0, s.dtype)
+            else np.full((rows, *s.shape), unrecorded_value(s.dtype) if k in unrecorded else 0, s.dtype)
             for k, s in metric_rows.items()
         }
         held = np.asarray(jax.device_get(state.iteration))  # (), or (S,) for train_seeds' stacked state

@@ -27,7 +27,7 @@ import optax
 from edocs_jax import archive as archive_lib
 from edocs_jax import bandit as bandit_lib
 from edocs_jax import config as config_lib
-from edocs_jax import es
+from edocs_jax import es, qd
 from edocs_jax import sharding as sharding_lib
 from edocs_jax.config import Config
 from edocs_jax.envs.base import TaskSpec
@@ -76,6 +76,10 @@ class Selection:
     indices: jax.Array  # (N,) where each parent came from (archive slot, population row)
     arms: jax.Array  # (N,) bandit arm of each parent (0 where no bandit is used)
     info: Any = None  # anything the algorithm's update needs from its selection
+    # (l,) the cluster of every archive slot this selection chose from (-1: empty slot), for
+    # an algorithm that clusters (EDO-CS, §3.2); None otherwise. Reported as the metric
+    # ``cluster_labels``, so Figure 4 shows the clusters the run itself used.
+    labels: Any = None
 
 
 @flax.struct.dataclass
@@ -243,7 +247,14 @@ def iteration(ctx: Context, algorithm: Any, state: LoopState) -> tuple[LoopState
 def iteration_metrics(
     ctx: Context, state: LoopState, selection: Selection, offspring: Offspring
 ) -> dict[str, jax.Array]:
-    """One row of the run's metrics: the archive after the update, and what was done."""
+    """One row of the run's metrics: the archive after the update, and what was done.
+
+    Where the task gives them (``TaskSpec``): ``coverage`` and ``qd_score`` of the archive on
+    the task's grid (:mod:`edocs_jax.qd`), and ``reached_goal``, whether the archive's
+    highest-reward policy ends within ``goal_radius`` of the goal. For an algorithm that
+    clusters: ``cluster_labels``, the (l,) clusters its selection of this iteration used,
+    over the archive *before* this iteration's update (the previous row's archive).
+    """
     archive = state.archive
     rewards = jnp.where(archive.valid, archive.rewards, jnp.nan)
     metrics = {
@@ -258,7 +269,33 @@ def iteration_metrics(
         "selected": selection.indices,
         "offspring_rewards": offspring.rewards,
     }
-    return {**metrics, **task_scores(archive, ctx.spec.eval_metrics)}
+    if selection.labels is not None:
+        metrics["cluster_labels"] = selection.labels.astype(jnp.int32)
+    return {**metrics, **task_scores(archive, ctx.spec.eval_metrics), **quality_diversity(ctx.spec, archive)}
+
+
+def best_reward_slot(archive: archive_lib.Archive) -> jax.Array:
+    """The slot of the highest-reward valid policy (NaN rewards passed over, ties to the lowest slot)."""
+    return jnp.argmax(jnp.where(archive.valid & ~jnp.isnan(archive.rewards), archive.rewards, -jnp.inf))
+
+
+def quality_diversity(spec: TaskSpec, archive: archive_lib.Archive) -> dict[str, jax.Array]:
+    """``coverage``, ``qd_score`` and ``reached_goal``, those the task's spec defines (see
+    :func:`iteration_metrics`)."""
+    metrics = {}
+    if spec.qd_grid is not None:
+        metrics.update(
+            qd.grid_metrics(
+                archive.descriptors, archive.rewards, archive.valid, spec.descriptor_bounds, spec.qd_grid,
+                spec.reward_floor,
+            )
+        )
+    if spec.goal_radius is not None:
+        column = [metric.name for metric in spec.eval_metrics].index("goal_distance")
+        slot = best_reward_slot(archive)
+        distance = jnp.where(archive.valid[slot], archive.extras[slot, column], jnp.nan)
+        metrics["reached_goal"] = qd.reached_goal(distance, spec.goal_radius)
+    return metrics
 
 
 def task_scores(archive: archive_lib.Archive, eval_metrics: tuple) -> dict[str, jax.Array]:
@@ -268,7 +305,7 @@ def task_scores(archive: archive_lib.Archive, eval_metrics: tuple) -> dict[str, 
 
     NaN rewards are passed over, as ``nanmax`` passes over them; a tie goes to the lowest slot.
     """
-    best_slot = jnp.argmax(jnp.where(archive.valid & ~jnp.isnan(archive.rewards), archive.rewards, -jnp.inf))
+    best_slot = best_reward_slot(archive)
     scores = {}
     for i, metric in enumerate(eval_metrics):
         values = jnp.where(archive.valid, archive.extras[:, i], jnp.nan)

@@ -92,6 +92,7 @@ def train_seeds(
     on_chunk: Callable[[int, LoopState], bool | None] | None = None,
     *,
     progress: Callable[[dict], None] | None = None,
+    on_rows: Callable[[dict], None] | None = None,
 ) -> SeedsResult:
     """Runs ``config`` once per seed of ``seeds`` (``config.seed`` is ignored), vmapped.
 
@@ -106,7 +107,10 @@ def train_seeds(
     there, a checkpoint is saved (with ``checkpoint_dir``), and the result holds the
     iterations done (``finished`` False): how a caller with a wall-clock budget stops a
     run that a later call resumes. ``progress(latest)``: called after every chunk with the
-    latest metrics row, each value (S, ...) over the seeds.
+    latest metrics row, each value (S, ...) over the seeds. ``on_rows(rows)``: called after
+    every chunk, before ``on_chunk``, with all of the chunk's metrics rows, (iterations, S, ...)
+    per name (for what a row of the next chunk says about the state ``on_chunk`` saw: the
+    ``cluster_labels`` of the selection that clustered it).
 
     The outputs are :func:`edocs_jax.train`'s: ``metrics_path`` gets a line per iteration
     and seed (with a ``seed`` field), ``tensorboard_dir`` a sub-folder ``seed<s>`` per seed,
@@ -117,7 +121,7 @@ def train_seeds(
     seeds = tuple(int(s) for s in seeds)
     if not seeds:
         raise ValueError("train_seeds needs at least one seed")
-    run = drive(config, env, resume, seeds, on_chunk=on_chunk, progress=progress)
+    run = drive(config, env, resume, seeds, on_chunk=on_chunk, progress=progress, on_rows=on_rows)
     return SeedsResult(
         seeds=seeds,
         metrics={k: np.swapaxes(v, 0, 1).copy() for k, v in run.metrics.items()},

@@ -512,6 +512,7 @@ def drive(
     progress: Callable[[dict], None] | None = None,
     arms: Sequence[Sequence[float]] | None = None,
     algos: Sequence[str] | None = None,
+    on_rows: Callable[[dict[str, np.ndarray]], None] | None = None,
 ) -> Driven:
     """Runs a run to its end (or to a stop): the host loop of :func:`edocs_jax.train` and
     :func:`train_seeds`.
@@ -523,7 +524,8 @@ def drive(
     (:func:`~edocs_jax.train.start_run`), or the run continues from its checkpoint
     (:func:`~edocs_jax.train.restore_run`).
 
-    After every chunk, in this order: the metrics rows are kept; ``on_chunk(done, state)``
+    After every chunk, in this order: the metrics rows are kept and passed to ``on_rows(rows)``
+    (the chunk's rows: (iterations, ...) per name, or (iterations, S, ...) with ``seeds``); ``on_chunk(done, state)``
     may ask to stop (True); a checkpoint is saved when due, when stopping, and at the end;
     the rows are streamed to JSONL and TensorBoard; the progress bar moves, and
     ``progress(latest)`` gets the latest row. A SIGINT or SIGTERM during the loop (with a
@@ -599,6 +601,8 @@ def drive(
                 history.extend(rows)
                 latest = {k: v[-1] for k, v in rows.items()}
                 timings.setdefault("first_chunk_s", time.perf_counter() - start)
+                if on_rows is not None:
+                    on_rows(rows)
                 asked = on_chunk is not None and bool(on_chunk(done, state))
                 stop = done < total and (asked or signals.received is not None)
                 # A stop saves as the end of the run does, so that a resume loses nothing.

@@ -61,6 +61,14 @@ class AntWall(PipelineEnv):
     insert_threshold = 0.5
     # A 30 m square around the start and the wall, holding the goal; grids clip to it.
     descriptor_bounds = ((-10.0, -15.0), (20.0, 15.0))
+    # The coverage / QD-score grid (edocs_jax.qd): 0.5 m cells, the insertion distance.
+    qd_grid = (60, 60)
+    # Inside the bounds the torso is at most 29.2 m from the goal (the corners (-10, ±15)) and
+    # the control cost at most 0.5·8 per step, so 400 steps score above -400·33.2 = -13 280.
+    reward_floor = -13_300.0
+    # reached_goal: the best policy ends within 1 m of (15, 0), the half-width of DvD-ES's
+    # 2 m target marker. The paper's "optimal policy" of Figure 2 is read as this.
+    goal_radius = 1.0
     eval_metrics = (
         EpisodeMetric("goal_distance", "goal_distance", episode="final", archive="min"),
         EpisodeMetric("past_wall", "past_wall", episode="final", archive="any"),

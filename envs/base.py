@@ -27,6 +27,13 @@ keeps the contract can be trained on.
   in, for grids (CVT-ES, ME-ES) and plots.
 - ``eval_metrics`` (tuple of :class:`EpisodeMetric`): extra per-episode scores that the
   trainer records for every evaluated policy and reports for the archive.
+- ``qd_grid`` (tuple of ints, one per descriptor dimension) and ``reward_floor`` (float):
+  the fixed grid over ``descriptor_bounds`` and the lowest episode reward of the task, from
+  which every iteration reports the archive's ``coverage`` and ``qd_score`` as QDax defines
+  them (:mod:`edocs_jax.qd`); an env without a grid reports neither.
+- ``goal_radius`` (float): with an eval metric named ``goal_distance``, the distance within
+  which a policy's final position counts as the goal reached; every iteration then reports
+  ``reached_goal``, whether the archive's highest-reward policy ends that close.
 - ``draw(ax)``: draws the task (walls, goal) onto a matplotlib axis under the archive plot.
 """
 
@@ -113,6 +120,9 @@ class TaskSpec:
     insert_threshold: float | None  # None: the env has none, the config must give one
     descriptor_bounds: tuple[tuple[float, ...], tuple[float, ...]] | None
     eval_metrics: tuple[EpisodeMetric, ...]
+    qd_grid: tuple[int, ...] | None = None  # cells per descriptor dimension over descriptor_bounds
+    reward_floor: float | None = None  # the lowest episode reward: QD-score counts reward - floor
+    goal_radius: float | None = None  # final distance to the goal that counts as reaching it
 
 
 def task_spec(env: Any) -> TaskSpec:
@@ -123,6 +133,9 @@ def task_spec(env: Any) -> TaskSpec:
         insert_threshold=None if getattr(env, "insert_threshold", None) is None else float(env.insert_threshold),
         descriptor_bounds=getattr(env, "descriptor_bounds", None),
         eval_metrics=tuple(getattr(env, "eval_metrics", ())),
+        qd_grid=None if getattr(env, "qd_grid", None) is None else tuple(int(c) for c in env.qd_grid),
+        reward_floor=None if getattr(env, "reward_floor", None) is None else float(env.reward_floor),
+        goal_radius=None if getattr(env, "goal_radius", None) is None else float(env.goal_radius),
     )
 
 
@@ -272,6 +285,16 @@ def _check_task_attributes(env: Any, state: Any, stepped: Any, descriptor_size: 
                 f"env.descriptor_bounds {spec.descriptor_bounds} must be (low, high) tuples of {descriptor_size} "
                 "numbers each, with low < high"
             )
+    _check_grid(spec, descriptor_size)
+    if spec.goal_radius is not None:
+        if not (math.isfinite(spec.goal_radius) and spec.goal_radius > 0):
+            raise ValueError(f"env.goal_radius is {spec.goal_radius}, expected a finite distance > 0")
+        if "goal_distance" not in [m.name for m in spec.eval_metrics]:
+            raise ValueError(
+                "env.goal_radius needs an eval metric named 'goal_distance' (the final distance to the goal, "
+                "EpisodeMetric('goal_distance', key, episode='final', archive='min')); env.eval_metrics names "
+                f"{[m.name for m in spec.eval_metrics] or 'none'}"
+            )
     for metric in spec.eval_metrics:
         for origin, s in (("reset", state), ("step", stepped)):
             metrics = getattr(s, "metrics", None)
@@ -281,3 +304,22 @@ def _check_task_attributes(env: Any, state: Any, stepped: Any, descriptor_size: 
                     f"env.eval_metrics names {metric.name!r}, read from State.metrics[{metric.key!r}], but the "
                     f"State of env.{origin} has no such scalar metric"
                 )
+
+
+def _check_grid(spec: TaskSpec, descriptor_size: int) -> None:
+    """``qd_grid`` and ``reward_floor`` come together, over ``descriptor_bounds``, a count of cells per dimension."""
+    if spec.qd_grid is None and spec.reward_floor is None:
+        return
+    if spec.qd_grid is None or spec.reward_floor is None:
+        raise ValueError(
+            f"env.qd_grid = {spec.qd_grid} and env.reward_floor = {spec.reward_floor}: set both (the grid of the "
+            "coverage and QD-score, and the lowest episode reward the QD-score counts from) or neither"
+        )
+    if spec.descriptor_bounds is None:
+        raise ValueError("env.qd_grid needs env.descriptor_bounds: the grid's cells divide those bounds")
+    if len(spec.qd_grid) != descriptor_size or min(spec.qd_grid) < 1:
+        raise ValueError(
+            f"env.qd_grid is {spec.qd_grid}, expected {descriptor_size} cell counts >= 1, one per descriptor dimension"
+        )
+    if not math.isfinite(spec.reward_floor):
+        raise ValueError(f"env.reward_floor is {spec.reward_floor}, expected a finite number")

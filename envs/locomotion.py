@@ -182,6 +182,12 @@ _DIRECTIONAL = {
     "halfcheetah": ("halfcheetah", "reward_run", ((-400.0, -1.0), (400.0, 1.0))),
     "ant": ("ant", "reward_forward", ((-250.0, -250.0), (250.0, 250.0))),
 }
+# The coverage / QD-score grids of the FwdBwd tasks (edocs_jax.qd): 5 m cells (the
+# HalfCheetah is planar, so one cell across y), and each robot's lowest return of 1000
+# steps: speed terms are >= 0 for |v_x| and the survival bonus >= 0, so the floor is the
+# largest control cost, 0.1·6 (HalfCheetah) and 0.5·8 (Ant) per step. The single-direction
+# test tasks (±v_x) have no floor of this kind (−v_x is unbounded below), so no grid either.
+_DIRECTIONAL_GRID = {"halfcheetah": ((160, 1), -600.0), "ant": ((100, 100), -4000.0)}
 
 
 def directional(robot: str, direction: str, backend: str = "mjx", **options: Any) -> Task:
@@ -196,7 +202,10 @@ def directional(robot: str, direction: str, backend: str = "mjx", **options: Any
     if robot == "halfcheetah" and options.get("forward_reward_weight", 1.0) != 1.0:
         raise ValueError("forward_reward_weight must be 1: the speed term is replaced by ±v_x")
     env = Directional(_brax(name, backend, options), direction, speed_term)
-    return _position_task(env, 1000, bounds, DIRECTION_METRICS)
+    task = _position_task(env, 1000, bounds, DIRECTION_METRICS)
+    if direction == "fwdbwd":
+        task.qd_grid, task.reward_floor = _DIRECTIONAL_GRID[robot]
+    return task
 
 
 def _directional_factory(robot: str, direction: str) -> Callable[..., Task]:

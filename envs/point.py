@@ -32,6 +32,8 @@ class PointMass(Env):
     behavior = "final_state"
     insert_threshold = 0.05
     descriptor_bounds = ((-1.0, -1.0), (1.0, 1.0))
+    # The coverage / QD-score grid (edocs_jax.qd): cells of 0.1, the maze's insertion distance.
+    qd_grid = (20, 20)
 
     def __init__(
         self,
@@ -140,6 +142,9 @@ class PointMaze(PointMass):
     # Every point within 0.25 of the goal lies behind the back wall (x > 0.45): reaching
     # this region means the trap was escaped.
     goal_radius = 0.25
+    # The return d(0) - d(T) is at least 1.0 - 1.97 (the start is 1.0 from the goal, no point
+    # of the square is farther than 1.97 from it), so every QD-score term is positive.
+    reward_floor = -1.0
     # The back wall's far face: a point beyond it got around the trap (as AntWall's past_wall),
     # whether or not it also reached the goal.
     wall_far_x = 0.4
@@ -188,6 +193,7 @@ class FourPeaks(PointMass):
     centres = ((0.5, -0.5), (-0.5, -0.5), (-0.5, 0.5), (0.5, 0.5))
     heights = (1.0, 0.8, 0.6, 0.4)
     width = 0.2
+    reward_floor = 0.0  # the field is positive everywhere
 
     def __init__(self, **options: Any):
         super().__init__(start=(0.0, 0.0), walls=(), **options)

@@ -20,7 +20,8 @@ from edocs_jax.report import atomic_write
 
 PAPER_SEEDS = (2016, 2017, 2018, 2019, 2020, 2021)  # §4: "six identical seeds (2016 - 2021)"
 TASK_SCORE_PREFIXES = ("archive_max_", "archive_min_", "archive_any_", "best_policy_")  # envs.base.EpisodeMetric
-SCALARS = ("iteration", "best_reward", "mean_reward", "archive_size", "env_steps", "nonfinite_episodes")
+SCALARS = ("iteration", "best_reward", "mean_reward", "archive_size", "env_steps", "nonfinite_episodes",
+           "coverage", "qd_score", "reached_goal")  # the last three where the task defines them
 
 
 def parse_overrides(items: Iterable[str]) -> dict[str, Any]:

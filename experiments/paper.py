@@ -330,6 +330,12 @@ def run_entries(
     chunk_started = [started]
     chunk_s = [0.0]
 
+    def on_rows(rows: dict[str, np.ndarray]) -> None:
+        # Figure 4 from the run's own clusters: the first row of a chunk holds the labels its
+        # selection gave the archive the previous chunk ended with, the last snapshot's.
+        if snapshots and "cluster_labels" in rows and snapshots[-1]["iteration"] == int(rows["iteration"][0][0]) - 1:
+            snapshots[-1]["labels"] = np.asarray(rows["cluster_labels"][0]).tolist()
+
     def on_chunk(done: int, state: Any) -> bool:
         now = time.monotonic()
         chunk_s[0] = now - chunk_started[0]
@@ -344,7 +350,7 @@ def run_entries(
 
     def train(resume: bool | str) -> list[Any]:
         if len(configs) == 1:
-            return [train_seeds(configs[0], seeds, resume=resume, on_chunk=on_chunk)]
+            return [train_seeds(configs[0], seeds, resume=resume, on_chunk=on_chunk, on_rows=on_rows)]
         return train_variants(configs, seeds, resume=resume, on_chunk=on_chunk)
 
     iterations = num_iterations(ALGORITHMS[first.algo], configs[0])

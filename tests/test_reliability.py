@@ -605,30 +605,40 @@ def test_train_seeds_refuses_other_seeds_a_full_folder_and_a_single_run_checkpoi
 def test_a_checkpoint_of_the_older_metric_names_resumes_under_the_new_ones(reference, tmp_path, monkeypatch):
     """Before the task scores were reported two ways, a checkpoint held the archive's extreme
     of a score x as ``best_x``: it resumes with those rows as ``archive_<r>_x``, and
-    ``best_policy_x`` NaN up to its iteration (never recorded), the run's own from there."""
+    ``best_policy_x`` NaN up to its iteration (never recorded), the run's own from there.
+    Before the QD figures and the cluster labels, a checkpoint had none of
+    ``checkpoint.ADDED_METRICS``: they are NaN (the labels -1) up to its iteration."""
     from edocs_jax import loop
 
-    scores_now = loop.task_scores
+    scores_now, metrics_now = loop.task_scores, loop.iteration_metrics
 
     def older_scores(archive, eval_metrics):  # what iteration_metrics reported before
         scores = scores_now(archive, eval_metrics)
         return {metric.legacy_name: scores[metric.archive_name] for metric in eval_metrics}
 
+    def older_metrics(*args):  # and before coverage, qd_score, reached_goal and cluster_labels
+        return {k: v for k, v in metrics_now(*args).items() if k not in checkpoint.ADDED_METRICS}
+
     config = Config(**TINY, checkpoint_dir=str(tmp_path / "ck"), checkpoint_every=4)
     with monkeypatch.context() as patch:
         patch.setattr(loop, "task_scores", older_scores)
+        patch.setattr(loop, "iteration_metrics", older_metrics)
         with pytest.raises(Interrupted):
             run(config, progress=stop_at(6))
     assert checkpoint.steps(config.checkpoint_dir) == [4]
     history = checkpoint.Checkpointer(config.checkpoint_dir).read_history()
     assert "archive_any_past_wall" in history and "best_policy_past_wall" not in history
+    assert not checkpoint.ADDED_METRICS & set(history)
+    added = checkpoint.ADDED_METRICS & set(reference.metrics)
+    assert added == {"coverage", "qd_score", "reached_goal", "cluster_labels"}  # the maze has them all
     resumed = run(config, resume=True)
     for x, y in zip(leaves(reference.archive), leaves(resumed.archive), strict=True):
         np.testing.assert_array_equal(x, y)
     assert resumed.metrics.keys() == reference.metrics.keys()
     for name, rows in reference.metrics.items():
-        if name.startswith("best_policy_"):
-            assert np.isnan(resumed.metrics[name][:4]).all(), name
+        if name.startswith("best_policy_") or name in added:
+            missing = resumed.metrics[name][:4]
+            assert (missing == -1).all() if name == "cluster_labels" else np.isnan(missing).all(), name
             np.testing.assert_array_equal(resumed.metrics[name][4:], rows[4:], err_msg=name)
         else:
             np.testing.assert_array_equal(resumed.metrics[name], rows, err_msg=name)

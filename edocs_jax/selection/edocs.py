@@ -82,7 +82,7 @@ def select(ctx: Context, state: LoopState, key: jax.Array) -> Selection:
     indices = clustering_selection(
         pick_key, labels, archive.rewards, archive.valid, config.num_selected, config.candidates_per_cluster
     )
-    return bandit_selection(ctx, state, indices)
+    return bandit_selection(ctx, state, indices).replace(labels=labels)
 
 
 def bandit_selection(ctx: Context, state: LoopState, indices: jax.Array) -> Selection:
