@@ -2,6 +2,7 @@
 the QD figures every iteration, and EDO-CS's cluster labels over the archive its selection saw."""
 
 import itertools
+import json
 
 import jax
 import jax.numpy as jnp
@@ -176,3 +177,32 @@ def test_grid_cells_are_row_major():
     low, high = (0.0, 0.0, 0.0), (3.0, 4.0, 2.0)
     points = np.array(list(itertools.product(range(3), range(4), range(2))), float) + 0.5
     np.testing.assert_array_equal(np.asarray(qd.grid_cells(jnp.asarray(points), low, high, cells)), np.arange(24))
+
+
+@pytest.mark.slow  # CI runs it (.ci/run)
+def test_figure_4_snapshots_hold_the_clusters_the_run_itself_used(tmp_path):
+    """experiments/paper.py labels each EDO-CS snapshot with the clusters that the next
+    iteration's selection gave exactly that archive, across a stop and a resume; the last
+    snapshot, after which no selection ran, has none."""
+    import sys
+    import time
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from experiments import paper
+
+    overrides = dict(num_generations=24, generations_per_iteration=2, num_selected=2, archive_size=6, novelty_k=2,
+                     num_pairs=3, episode_length=10, hidden_sizes=(4,))
+    entry, seeds = paper.Entry("point_maze", "edocs", figure="test"), (3, 4)
+    assert not paper.run_entry(entry, time.monotonic(), seeds, tmp_path, overrides)  # stops after a chunk
+    assert paper.run_entry(entry, time.monotonic() + 3600, seeds, tmp_path, overrides)
+    snapshots = json.loads(paper.result_path(entry, tmp_path).read_text())["snapshots"]
+    assert [s["iteration"] for s in snapshots] == [1, 2, 3, 4, 5, 6] and "labels" not in snapshots[-1]
+    for snapshot in snapshots[:-1]:
+        labels = np.asarray(snapshot["labels"])
+        valid, descriptors = np.asarray(snapshot["valid"], bool), np.asarray(snapshot["descriptors"], float)
+        assert labels.shape == valid.shape == (2, 6)
+        for seed in range(2):
+            np.testing.assert_array_equal(labels[seed] < 0, ~valid[seed])
+            kept = valid[seed]
+            assert numpy_lloyd_fixpoint(descriptors[seed][kept], labels[seed][kept]), snapshot["iteration"]
