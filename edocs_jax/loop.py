@@ -283,7 +283,7 @@ def quality_diversity(spec: TaskSpec, archive: archive_lib.Archive) -> dict[str,
     """``coverage``, ``qd_score`` and ``reached_goal``, those the task's spec defines (see
     :func:`iteration_metrics`)."""
     metrics = {}
-    if spec.qd_grid is not None:
+    if spec.qd_grid is not None and spec.descriptor_bounds is not None:  # the grid divides the bounds
         metrics.update(
             qd.grid_metrics(
                 archive.descriptors, archive.rewards, archive.valid, spec.descriptor_bounds, spec.qd_grid,

@@ -30,7 +30,7 @@ keeps the contract can be trained on.
 - ``qd_grid`` (tuple of ints, one per descriptor dimension) and ``reward_floor`` (float):
   the fixed grid over ``descriptor_bounds`` and the lowest episode reward of the task, from
   which every iteration reports the archive's ``coverage`` and ``qd_score`` as QDax defines
-  them (:mod:`edocs_jax.qd`); an env without a grid reports neither.
+  them (:mod:`edocs_jax.qd`); an env without a grid (or without bounds) reports neither.
 - ``goal_radius`` (float): with an eval metric named ``goal_distance``, the distance within
   which a policy's final position counts as the goal reached; every iteration then reports
   ``reached_goal``, whether the archive's highest-reward policy ends that close.
@@ -315,8 +315,6 @@ def _check_grid(spec: TaskSpec, descriptor_size: int) -> None:
             f"env.qd_grid = {spec.qd_grid} and env.reward_floor = {spec.reward_floor}: set both (the grid of the "
             "coverage and QD-score, and the lowest episode reward the QD-score counts from) or neither"
         )
-    if spec.descriptor_bounds is None:
-        raise ValueError("env.qd_grid needs env.descriptor_bounds: the grid's cells divide those bounds")
     if len(spec.qd_grid) != descriptor_size or min(spec.qd_grid) < 1:
         raise ValueError(
             f"env.qd_grid is {spec.qd_grid}, expected {descriptor_size} cell counts >= 1, one per descriptor dimension"
