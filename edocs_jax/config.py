@@ -59,12 +59,24 @@ class Config:
       (``l2_coeff``; ME-ES uses 0.005).
     - the policy: a deterministic tanh MLP of ``hidden_sizes`` (DvD-ES: 2×32, the default;
       ME-ES: 256×256); observations normalised by running mean/std (std floored at 0.01),
-      frozen inside a generation, as all three do.
+      frozen inside a generation, as all three do. The statistics keep moving over the run,
+      while an archived policy's reward, descriptor and task scores are those of its own
+      evaluation and are never recomputed: a policy archived early was measured under
+      older statistics than one archived late (and its actions on the behaviour states
+      too, for the action characterization). Re-evaluating the archive every iteration
+      would cost l more episodes an iteration.
     - novelty: k = 10 nearest archive behaviours (clipped to the archived policies), as
       NSR-ES and ME-ES.
-    - episodes: the env's length, 1000 steps (AntWall: 400, as DvD-ES registers it); the
-      action characterization reads the actions on 20 sampled visited states (DvD-ES's
-      ``states='random-20'``; paper §4.3).
+    - episodes: the env's length, 1000 steps (AntWall: 400, as the public copy of DvD-ES's
+      AntWall registers it; ``edocs_jax.envs.antwall``).
+    - the action characterization (§4.3) reads the actions on 20 visited states, as DvD-ES's
+      ``states='random-20'``, but draws them once per run, from the warm-up's episodes,
+      where DvD-ES draws them anew every iteration (its ``train.py``: ``select_states`` in
+      the main loop, from a pool of recent rollouts' states) and re-describes its K agents on
+      them. Our archive holds up to l descriptors compared by distance (insertion, novelty,
+      clustering), which stay comparable only on fixed states; new states every iteration
+      would mean re-describing the whole archive each time. The final-(x, y) tasks (AntWall,
+      the FwdBwd tasks) do not use these states.
     - the insertion threshold is the env's (``edocs_jax.envs.task_spec``); an env without
       one needs ``insert_threshold``.
     - bandit rewards: a policy's reward gain over its parent's archived reward, divided

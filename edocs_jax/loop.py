@@ -212,6 +212,8 @@ def reproduce(
             grads = algorithm.scale_gradients(ctx, grads)
         params, opt_state = jax.vmap(lambda p, s, g: es.ascend(ctx.optimizer, p, s, g))(params, opt_state, grads)
         if config.normalize_observations:
+            # The statistics drift over the run; the archive's rewards and descriptors are
+            # never recomputed under the new ones (a stated choice: Config's docstring).
             stats = stats.merge(episodes.obs_dev_sum, episodes.obs_dev_sq_sum, episodes.obs_count)
         steps = steps + jnp.sum(episodes.steps)
         nonfinite = nonfinite + jnp.sum(episodes.nonfinite)
@@ -381,6 +383,8 @@ def warm_up(
     picks = jax.random.choice(
         states_key, samples.shape[0], (config.behavior_states,), replace=samples.shape[0] < config.behavior_states
     )
+    # Drawn once per run and kept (DvD-ES draws its states anew every iteration): the
+    # archive's action descriptors stay comparable (Config's docstring says why).
     behavior_states = samples[picks]
     state = state.replace(obs_stats=stats, behavior_states=behavior_states)
     if config.behavior == "action":

@@ -30,7 +30,8 @@ Not given by the paper (``Config``'s defaults, taken from the public code of DvD
 NSR-ES and ME-ES; its docstring gives the source of each):
 
 - 100 antithetic perturbation pairs per policy and generation; novelty k = 10;
-- episodes of 1000 steps, 400 for AntWall (DvD-ES's registration);
+- episodes of 1000 steps, 400 for AntWall (the registration of the public copy of DvD-ES's
+  AntWall, ``edocs_jax.envs.antwall``);
 - the policy, fitness shaping, observation normalisation, bandit constant and
   evaluation episodes are :class:`~edocs_jax.config.Config`'s defaults (a 32×32 tanh
   MLP, centered ranks, running mean/std, c = 2.83 (2·√2) on gains scaled to [-1, 1],

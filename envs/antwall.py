@@ -12,14 +12,33 @@ the distance to (15, 0); here the marker and the reward agree on (15, 0).
 
 Choices the paper leaves open, taken here:
 
-- episodes of 400 steps (DvD-ES registers its AntWall with 400) at Brax's Ant timing
-  (dt = 0.05 s), so an episode is 20 s;
+- episodes of 400 steps (as the public copy of DvD-ES's AntWall registers it, below) at
+  Brax's Ant timing (dt = 0.05 s), so an episode is 20 s;
 - no termination and no survival bonus: with a negative per-step reward, ending the
   episode early (by flipping over) would pay, a shortcut the task must not have;
 - the observation is Brax's Ant observation with the torso's (x, y) in front, since the
   policy navigates (``observe_position=False`` gives Brax's own);
 - control cost 0.5·‖a‖² per step, as Brax's Ant;
 - the walls block the feet and the torso (collision groups in the XML).
+
+The reward's scale, against the paper and the public code (checked for this env; the
+paper's AntWall runs use it as it is, so it is stated here rather than changed):
+
+- the paper (§4.1) says only that the reward "is a mixture of distance away from the target
+  and costs for joint torques", with no weights and no episode length;
+- DvD-ES's repository (jparkerholder/DvD_ES, every commit up to a5e6f66) ships
+  ``simpleenvs/assets/antwall.xml`` but no AntWall env: its ``simpleenvs/__init__.py``
+  registers only ``point-v0``. The one public AntWall env found for that XML (a copy of
+  DvD-ES's ``simpleenvs`` package, ``antwall.py``: class ``AntWallEnv``) rewards
+  −‖(15, 0) − torso (x, y)‖ per step with no torque cost, never terminates, and is
+  registered as ``antwall-v0`` with 400 steps (its ``__init__.py``); its XML steps RK4 at
+  0.01 s with 5 frames a step, as here 0.05 s a step. QD-RL's public code was not found.
+- so the paper's weights are unknown, and its AntWall figures (−529 to −1 082 for the best
+  policies) cannot be converted to this reward: an ant standing at the start scores
+  −15·400 = −6 000 on the distance term alone (a random policy about −6 300 here), and one
+  trapped in the U (about 11 m from the goal) about −4 400. Absolute AntWall rewards are
+  not comparable with the paper's; orderings of algorithms, ``past_wall`` and
+  ``reached_goal`` (the best policy within ``goal_radius`` = 1 m of the goal) are.
 
 Descriptor: the torso's (x, y) (``State.info["descriptor"]``, every step). Task scores
 (``eval_metrics``): the final distance to the goal (the archive's least is reported) and

@@ -27,8 +27,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import platform
 import sys
 import time
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -69,6 +71,19 @@ class Sizes:
 
 
 SMOKE = Sizes(tasks=("antwall", "hopper"), reps=3)
+
+
+def machine() -> dict:
+    """The host's processor and cores (the CPU figures' machine; a GPU run names its card in ``device``)."""
+    model = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {"cpu": model, "cpu_cores": os.cpu_count(), "load_average": list(os.getloadavg())}
 
 
 def num_params(obs: int, actions: int, hidden: tuple[int, ...]) -> int:
@@ -133,7 +148,8 @@ def time_selection(task: str, algo: str, reps: int) -> dict:
 def markdown(data: dict) -> str:
     meta = data["meta"]
     lines = [
-        f"Table 7: one selection, median of {meta['sizes']['reps']} compiled calls, {meta['device']} ({meta['date']})",
+        f"Table 7: one selection, median of {meta['sizes']['reps']} compiled calls, {meta['device']} "
+        f"({meta['cpu']}, {meta['cpu_cores']} cores; {meta['date']})",
         "",
         "| task | l | d | " + " | ".join(f"{a} (s)" for a in ALGOS) + " | paper EDO-CS / pair / det (s) |",
         "|---|---|---|" + "---|" * len(ALGOS) + "---|",
@@ -164,7 +180,7 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(
             f"unknown task or algorithm {unknown}; tasks: {', '.join(TASKS)}; algorithms: {', '.join(ALGOS)}"
         )
-    meta = run_meta("bench_selection.py", argv or sys.argv[1:], sizes)
+    meta = run_meta("bench_selection.py", argv or sys.argv[1:], sizes, **machine())
     results = Results(args.out, "bench_selection", meta, markdown)
     for task in sizes.tasks:
         for algo in sizes.algos:
