@@ -273,7 +273,8 @@ def iteration_metrics(
     }
     if selection.labels is not None:
         metrics["cluster_labels"] = selection.labels.astype(jnp.int32)
-    return {**metrics, **task_scores(archive, ctx.spec.eval_metrics), **quality_diversity(ctx.spec, archive)}
+    qd_metrics = quality_diversity(ctx.spec, archive, ctx.config.behavior)
+    return {**metrics, **task_scores(archive, ctx.spec.eval_metrics), **qd_metrics}
 
 
 def best_reward_slot(archive: archive_lib.Archive) -> jax.Array:
@@ -281,11 +282,12 @@ def best_reward_slot(archive: archive_lib.Archive) -> jax.Array:
     return jnp.argmax(jnp.where(archive.valid & ~jnp.isnan(archive.rewards), archive.rewards, -jnp.inf))
 
 
-def quality_diversity(spec: TaskSpec, archive: archive_lib.Archive) -> dict[str, jax.Array]:
+def quality_diversity(spec: TaskSpec, archive: archive_lib.Archive, behavior: str) -> dict[str, jax.Array]:
     """``coverage``, ``qd_score`` and ``reached_goal``, those the task's spec defines (see
-    :func:`iteration_metrics`)."""
+    :func:`iteration_metrics`). The grid divides the bounds of the final-state descriptor,
+    so a run of the action characterization gets no coverage or QD-score."""
     metrics = {}
-    if spec.qd_grid is not None and spec.descriptor_bounds is not None:  # the grid divides the bounds
+    if spec.qd_grid is not None and spec.descriptor_bounds is not None and behavior == "final_state":
         metrics.update(
             qd.grid_metrics(
                 archive.descriptors, archive.rewards, archive.valid, spec.descriptor_bounds, spec.qd_grid,

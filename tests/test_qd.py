@@ -206,3 +206,16 @@ def test_figure_4_snapshots_hold_the_clusters_the_run_itself_used(tmp_path):
             np.testing.assert_array_equal(labels[seed] < 0, ~valid[seed])
             kept = valid[seed]
             assert numpy_lloyd_fixpoint(descriptors[seed][kept], labels[seed][kept]), snapshot["iteration"]
+
+
+def test_the_grid_figures_are_of_the_final_state_behaviour_only():
+    """The grid divides the final positions' bounds: a run of the action characterization on a
+    task with a grid reports no coverage or QD-score (its goal still counts)."""
+    from edocs_jax.archive import init
+    from edocs_jax.loop import quality_diversity
+
+    spec = envs.task_spec(envs.make("point_maze"))
+    archive = init(4, 3, 40, len(spec.eval_metrics))
+    assert set(quality_diversity(spec, archive, "action")) == {"reached_goal"}
+    assert set(quality_diversity(spec, init(4, 3, 2, len(spec.eval_metrics)), "final_state")) == {
+        "coverage", "qd_score", "reached_goal"}
