@@ -149,7 +149,7 @@ def markdown(data: dict) -> str:
     meta = data["meta"]
     lines = [
         f"Table 7: one selection, median of {meta['sizes']['reps']} compiled calls, {meta['device']} "
-        f"({meta['cpu']}, {meta['cpu_cores']} cores; {meta['date']})",
+        f"(host {meta['cpu']}, {meta['cpu_cores']} cores; {meta['date']})",
         "",
         "| task | l | d | " + " | ".join(f"{a} (s)" for a in ALGOS) + " | paper EDO-CS / pair / det (s) |",
         "|---|---|---|" + "---|" * len(ALGOS) + "---|",
@@ -188,6 +188,7 @@ def main(argv: list[str] | None = None) -> None:
             results.put(f"{task}/{algo}", row)
             print(f"{task:20s} {algo:14s} l={row['archive_size']:3d} d={row['descriptor_size']:3d} "
                   f"{row['median_s']:.4g} s (compile {row['compile_s']:.1f} s)", flush=True)
+    results.put("load_average_end", list(os.getloadavg()))  # a shared CPU's contention, beside the start's
     print(markdown(results.data))
 
 
