@@ -9,7 +9,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import edocs_jax
 from edocs_jax import Config, envs, qd
 from edocs_jax.envs.base import check_contract
 
@@ -124,19 +123,32 @@ TINY = dict(env="point_maze", num_generations=60, generations_per_iteration=5, n
 
 
 @pytest.fixture(scope="module")
-def edocs_run():
-    return edocs_jax.train(Config(**TINY))
+def edocs_steps():
+    """EDO-CS on the point maze, iteration by iteration from the warm-up: (archive before,
+    metrics row, archive after) of each of 4 iterations."""
+    from edocs_jax.loop import iteration, warm_up
+    from edocs_jax.train import build
+
+    ctx, algorithm = build(Config(**TINY))
+    step = jax.jit(lambda s: iteration(ctx, algorithm, s))
+    state = jax.jit(lambda key: warm_up(ctx, algorithm, key))(jax.random.key(0))
+    steps = []
+    for _ in range(4):
+        before = jax.device_get(state.archive)
+        state, row = step(state)
+        steps.append((before, jax.device_get(row), jax.device_get(state.archive)))
+    return steps
 
 
-def test_a_run_reports_the_qd_figures_of_its_archive_every_iteration(edocs_run):
-    """The run's own metrics, against NumPy on the archive the run ends with."""
-    metrics, archive = edocs_run.metrics, edocs_run.archive
-    iterations = len(metrics["iteration"])
-    assert metrics["coverage"].shape == metrics["qd_score"].shape == metrics["reached_goal"].shape == (iterations,)
-    coverage, score = numpy_grid_metrics(archive.descriptors, archive.rewards, archive.valid, BOUNDS, (20, 20), -1.0)
-    assert metrics["coverage"][-1] == pytest.approx(coverage) and metrics["qd_score"][-1] == pytest.approx(score)
-    best = np.argmax(np.where(archive.valid, archive.rewards, -np.inf))
-    assert metrics["reached_goal"][-1] == float(archive.extras[best, 0] < 0.25)  # extras[:, 0]: goal_distance
+def test_every_iteration_reports_the_qd_figures_of_its_archive(edocs_steps):
+    """Each row's figures, against NumPy on the archive after that iteration's update."""
+    for _, row, archive in edocs_steps:
+        coverage, score = numpy_grid_metrics(
+            archive.descriptors, archive.rewards, archive.valid, BOUNDS, (20, 20), -1.0
+        )
+        assert float(row["coverage"]) == pytest.approx(coverage) and float(row["qd_score"]) == pytest.approx(score)
+        best = np.argmax(np.where(archive.valid, archive.rewards, -np.inf))
+        assert float(row["reached_goal"]) == float(archive.extras[best, 0] < 0.25)  # extras[:, 0]: goal_distance
 
 
 def numpy_lloyd_fixpoint(descriptors, labels):
@@ -148,19 +160,15 @@ def numpy_lloyd_fixpoint(descriptors, labels):
     return bool(np.all(nearest[labels >= 0] == labels[labels >= 0]))
 
 
-def test_edocs_reports_the_clusters_its_selection_used():
-    """Iteration by iteration from the warm-up: ``cluster_labels`` labels the archive before
-    the iteration's update (-1 on its empty slots), is a converged K-means of those
-    behaviours, and the parents came from it: the best policy first, then from other clusters."""
-    from edocs_jax.loop import iteration, warm_up
+def test_edocs_reports_the_clusters_its_selection_used(edocs_steps):
+    """``cluster_labels`` labels the archive before the iteration's update (-1 on its empty
+    slots), is a converged K-means of those behaviours, and the parents came from it: the
+    best policy first, then one from each of other clusters. An algorithm that does not
+    cluster reports none."""
+    from edocs_jax.loop import warm_up
     from edocs_jax.train import build
 
-    ctx, algorithm = build(Config(**TINY))
-    step = jax.jit(lambda s: iteration(ctx, algorithm, s))
-    state = jax.jit(lambda key: warm_up(ctx, algorithm, key))(jax.random.key(0))
-    for _ in range(4):
-        before = jax.device_get(state.archive)
-        state, row = step(state)
+    for before, row, _ in edocs_steps:
         labels, selected = np.asarray(row["cluster_labels"]), np.asarray(row["selected"])
         assert labels.shape == (TINY["archive_size"],)
         np.testing.assert_array_equal(labels < 0, ~before.valid)
@@ -169,7 +177,9 @@ def test_edocs_reports_the_clusters_its_selection_used():
         assert selected[0] == best
         others = [labels[i] for i in selected[1:] if labels[i] != labels[best]]
         assert len(set(others)) == len(others)  # one parent per other cluster
-    assert "cluster_labels" not in edocs_jax.train(Config(**{**TINY, "algo": "cvt_es", "num_generations": 30})).metrics
+    ctx, algorithm = build(Config(**{**TINY, "algo": "cvt_es"}))
+    state = jax.eval_shape(lambda key: warm_up(ctx, algorithm, key), jax.random.key(0))
+    assert jax.eval_shape(lambda s: algorithm.select(ctx, s, jax.random.key(1)), state).labels is None
 
 
 def test_grid_cells_are_row_major():
