@@ -593,6 +593,7 @@ def drive(
     progress: Callable[[dict], None] | None = None,
     arms: Sequence[Sequence[float]] | None = None,
     algos: Sequence[str] | None = None,
+    on_rows: Callable[[dict[str, np.ndarray]], None] | None = None,
 ) -> Driven:
     """Runs a run to its end (or to a stop): the host loop of :func:`edocs_jax.train` and
     :func:`train_seeds`.
@@ -604,14 +605,15 @@ def drive(
     (:func:`~edocs_jax.train.start_run`), or the run continues from its checkpoint
     (:func:`~edocs_jax.train.restore_run`).
 
-    After every chunk, in this order: the metrics rows are kept; ``on_chunk(done, state)``
-    may ask to stop (True; ``state`` is valid during the call only, since the next chunk
-    takes its buffers); the next chunk is dispatched, so that the device computes while the
-    host does the rest; a checkpoint is saved when due, when stopping, and at the end (of a
-    copy of the state as the chunk left it); the rows are streamed to JSONL and TensorBoard;
-    the progress bar moves, and ``progress(latest)`` gets the latest row. A crash in the
-    host's part loses only the chunk in flight: the last checkpoint is whole (orbax commits
-    a step by renaming its finished folder). A SIGINT or SIGTERM during the loop (with a
+    After every chunk, in this order: the metrics rows are kept and passed to ``on_rows(rows)``
+    (the chunk's rows: (iterations, ...) per name, or (iterations, S, ...) with ``seeds``);
+    ``on_chunk(done, state)`` may ask to stop (True; ``state`` is valid during the call only,
+    since the next chunk takes its buffers); the next chunk is dispatched, so that the device
+    computes while the host does the rest; a checkpoint is saved when due, when stopping, and
+    at the end (of a copy of the state as the chunk left it); the rows are streamed to JSONL
+    and TensorBoard; the progress bar moves, and ``progress(latest)`` gets the latest row. A
+    crash in the host's part loses only the chunk in flight: the last checkpoint is whole
+    (orbax commits a step by renaming its finished folder). A SIGINT or SIGTERM during the loop (with a
     checkpoint folder) stops it as ``on_chunk`` does, then raises :class:`RunInterrupted`.
 
     ``arms``: with ``seeds``, the bandit's arms of each run (:func:`train_variants`); None:
@@ -691,6 +693,8 @@ def drive(
                 history.extend(rows)
                 latest = {k: v[-1] for k, v in rows.items()}
                 timings.setdefault("first_chunk_s", ready - start)
+                if on_rows is not None:
+                    on_rows(rows)
                 asked = on_chunk is not None and bool(on_chunk(done, state))
                 stop = done < total and (asked or signals.received is not None)
                 # A stop saves as the end of the run does, so that a resume loses nothing.
