@@ -106,6 +106,14 @@ class Main:
     auto_resume: bool = False
     """Continue from the latest checkpoint if there is one, else start afresh: the same command
     line serves the first start and every restart after preemption."""
+    coordinator_address: Optional[str] = None  # noqa: UP045
+    """One run over several processes (one per host or GPU): process 0's host:port, given to every
+    process with --num-processes and --process-id (under Slurm or Open MPI, set EDOCS_DISTRIBUTED=1
+    instead and all three are found)."""
+    num_processes: Optional[int] = None  # noqa: UP045
+    """The number of processes of a run over several processes (see --coordinator-address)."""
+    process_id: Optional[int] = None  # noqa: UP045
+    """This process's id, 0 to --num-processes - 1; process 0 writes the results."""
 
 
 # -- the options: Config's fields, with their valid values and plain-text help -----------------
@@ -399,7 +407,7 @@ def run_one(
     """Trains ``config`` into its own results folder (or reuses that folder's finished results
     when ``checkpoints`` is False, the comparison run's case); returns the folder, the final
     metrics row and the result files."""
-    from edocs_jax import checkpoint, report
+    from edocs_jax import checkpoint, report, sharding
     from edocs_jax.checkpoint import CheckpointError
     from edocs_jax.train import resolve, train
 
@@ -445,13 +453,15 @@ def run_one(
         raise UsageError(str(error)) from None
     except BaseException as error:
         saved = checkpoint.steps(config.checkpoint_dir) if config.checkpoint_dir is not None else []
-        if not saved:
+        if not saved and sharding.is_writer():
             remove_unresumable(out, config)
         if isinstance(error, KeyboardInterrupt):
             signum = getattr(error, "signum", signal.SIGINT)  # a plain KeyboardInterrupt: Ctrl-C
             iteration, total = getattr(error, "iteration", None), getattr(error, "total", None)
             raise Stopped(signum, iteration, total, saved[-1] if saved else None, config.checkpoint_dir) from None
         raise
+    if not sharding.is_writer():  # a run of several processes: process 0 writes its results
+        return out, {k: v[-1] for k, v in result.metrics.items() if v.ndim == 1}, {}
     paths = report.write_results(result, env, out)
     if config.metrics_path is not None:
         paths = {"metrics_jsonl": Path(config.metrics_path), **paths}
@@ -609,8 +619,25 @@ def terminate_as_interrupt() -> Any:
     return signal.SIG_DFL if previous is None else previous
 
 
+def join_processes(args: Main) -> None:
+    """Joins the run of several processes that --coordinator-address, --num-processes and
+    --process-id name (or the environment, :mod:`edocs_jax.sharding`); one line if it can't."""
+    from edocs_jax import sharding
+
+    given = {"coordinator_address": args.coordinator_address, "num_processes": args.num_processes,
+             "process_id": args.process_id}
+    given = {name: value for name, value in given.items() if value is not None}
+    settings = dataclasses.replace(sharding.Distributed.from_environ(), **given) if given else None
+    try:
+        sharding.initialize_distributed(settings=settings)
+    except (ValueError, RuntimeError) as error:
+        raise UsageError(str(error)) from None
+
+
 def _main(argv: list[str]) -> Path:
     args, config = parse(argv)
+    join_processes(args)
+    from edocs_jax import sharding
     from edocs_jax.train import make_env
 
     try:
@@ -639,7 +666,11 @@ def _main(argv: list[str]) -> Path:
             saved = checkpoint.steps(folder)
             raise Stopped(stopped.signum, None, None, saved[-1] if saved else None, folder) from None
         lines.append(summary_line(baseline, baseline_final, ", at the same budget,"))
-        paths["comparison_png"] = write_comparison(out, baseline_out, env)
+        if sharding.is_writer():
+            paths["comparison_png"] = write_comparison(out, baseline_out, env)
+    if not sharding.is_writer():
+        print(f"Process {jax.process_index()} of {jax.process_count()}: done; process 0 writes the results in {out}/.")
+        return out
     print()
     print("\n".join(lines))
     print(f"\n{DISPLAY_NAMES.get(config.algo, config.algo)}'s results in {out}/:")

@@ -34,14 +34,17 @@ between a checkpoint and the run that resumes it.
 Vmapped seeds (:func:`edocs_jax.multi.train_seeds`) keep the seed axis unsharded and
 shard each seed's K·2n axis the same way.
 
-Several hosts
--------------
+Several processes
+-----------------
 
-One process per host, every process running the same command on the same config. Set
-``EDOCS_DISTRIBUTED=1`` and the run calls :func:`jax.distributed.initialize` before it
-touches a device (:func:`initialize_distributed`, called by ``train.build``). Under
-Slurm (``srun``), Open MPI (``mpirun``) or on Cloud TPU JAX finds the coordinator,
-process count and process id itself. Elsewhere give them in the environment::
+One process per host (or per GPU), every process running the same command on the same
+config. The command line's ``--coordinator-address``, ``--num-processes`` and
+``--process-id`` (:class:`Distributed`, given to :func:`initialize_distributed`), or
+``EDOCS_DISTRIBUTED=1`` in the environment, make the run call
+:func:`jax.distributed.initialize` before it touches a device (``train.build`` calls
+:func:`initialize_distributed` first). Under Slurm (``srun``), Open MPI (``mpirun``) or on
+Cloud TPU JAX finds the coordinator, process count and process id itself. Elsewhere give
+them as flags or in the environment::
 
     # on every host; process 0's address is the coordinator
     export EDOCS_DISTRIBUTED=1
@@ -51,13 +54,22 @@ process count and process id itself. Elsewhere give them in the environment::
     python -m edocs_jax --env antwall --devices 16 --results-dir results
 
 (setting ``JAX_COORDINATOR_ADDRESS`` alone also turns it on; ``EDOCS_DISTRIBUTED=0``
-turns it off). ``jax.device_count()`` is then the number of devices of all hosts, and the
-mesh spans all of them: ``devices`` must be None or that global count, since every host
-must hold a part of the mesh. The loop state is placed replicated on the global mesh
-(:func:`place`, from each process's own copy, which is identical because every process
-runs the same seeded warm-up), and the metrics and archive come back to every process.
-Launch with the same code, config and seed on every host; give ``checkpoint_dir`` a
-filesystem shared by all of them.
+turns it off). ``jax.device_count()`` is then the number of devices of all processes, and
+the mesh spans all of them: ``devices`` must be None or that global count, since every
+process must hold a part of the mesh. The loop state is placed replicated on the global
+mesh (:func:`place`, from each process's own copy, which is identical because every
+process runs the same seeded warm-up), and the metrics and archive come back to every
+process. On the CPU the collectives go through gloo (JAX's CPU backend needs it for more
+than one process), which is how the tests run two processes of two devices each.
+
+Only process 0 writes the run's files (:func:`is_writer`: results, JSONL, TensorBoard,
+plots, progress); every process takes part in saving checkpoints, as orbax's
+multi-process protocol asks. Give the results and checkpoint folders a filesystem that
+every process sees. A process that cannot reach the coordinator says so in one line after
+``Distributed.timeout_s``; a process that dies is noticed by the others within
+``Distributed.heartbeat_s`` (``EDOCS_HEARTBEAT_S``), whose JAX runtime then ends them, so
+no process waits forever in a collective, and the same commands with ``resume="auto"``
+(``--auto-resume``) continue from the last checkpoint.
 """
 
 from __future__ import annotations

@@ -184,3 +184,13 @@ def test_a_process_that_dies_ends_the_run_on_the_other_and_a_restart_resumes(fou
     uninterrupted = run_two_processes(tmp_path / "whole", longer)
     for result in resumed:
         assert_same_run(result, uninterrupted[0])
+
+
+def test_the_command_line_names_a_bad_process_setting_in_one_line():
+    flags = ["--coordinator-address", "127.0.0.1:1", "--num-processes", "2", "--process-id", "5", "--quiet"]
+    proc = subprocess.run([sys.executable, "-m", "edocs_jax", *flags], env=environment(1), cwd=ROOT,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    said = " ".join(proc.stderr.replace("│", " ").split())  # the error box, unwrapped
+    assert "the process id = 5 is invalid: must be 0 or more and below the number of processes (2)" in said
+    assert "Traceback" not in proc.stderr
