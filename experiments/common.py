@@ -54,6 +54,13 @@ def scalar_metrics(metrics: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     return out
 
 
+def whole_iterations(num_generations: float, per_iteration: int) -> int:
+    """The largest budget of whole iterations within ``num_generations`` ES generations, an
+    iteration spending ``per_iteration`` (T'·K, or T' per policy slot), and at least one: K = 7
+    and 9 at T' = 10 do not divide the paper's T = 3000 (Table 9), and run 2940 and 2970."""
+    return max(per_iteration, int(num_generations // per_iteration) * per_iteration)
+
+
 def read_json(path: Path, default: Any = None) -> Any:
     return json.loads(path.read_text()) if path.exists() else default
 

@@ -1,6 +1,6 @@
-"""The paper's experiments at the paper's budget, run piecewise on a GPU: plan, status, run, report.
+"""The paper's experiments at the paper's budget, run piecewise on a GPU: plan, price, status, run, report.
 
-    python experiments/paper.py status                       # runs done, partial (where they stand), missing
+    python experiments/paper.py status                       # each run: done, partial or missing; its price
     python experiments/paper.py run --budget-s 540           # run the plan in order for 540 s, then stop
     python experiments/paper.py run --only antwall --budget-s 540
     python experiments/paper.py run --only antwall/qd_rl antwall/dvd_es --concurrent 2   # two programs at once
@@ -10,17 +10,27 @@
 The plan (``PLAN``), in the order it runs, with the six seeds of §4 (2016-2021) vmapped
 in one program per run (:func:`edocs_jax.multi.train_seeds`):
 
-1. AntWall (Figure 2): every algorithm of Table 1 at ``Config.paper("antwall")``;
-2. Figure 4: the archive's behaviours of the EDO-CS AntWall run, recorded at every chunk;
-3. Table 5 on AntWall: EDO-CS with λ fixed at 0 and at 0.5 instead of the bandit, the two
+1. AntWall (Figure 2): every algorithm of Table 1 at ``Config.paper("antwall")``; Figure 4 is
+   the EDO-CS run's archive, recorded at every chunk end;
+2. Table 5 on AntWall: EDO-CS with λ fixed at 0 and at 0.5 instead of the bandit, the two
    runs × six seeds in one program (``Entry.together``, :func:`edocs_jax.multi.train_variants`);
    so, on every task, are Vanilla ES and NSR-ES (:data:`ONE_PARENT`);
-4. Table 2: HalfCheetahFwdBwd and AntFwdBwd, EDO-CS, QD-RL and Vanilla ES first;
-5. Figure 3: Hopper, Walker2d, Ant, Humanoid, every algorithm but ME-ES (§4.3).
+3. Table 2: HalfCheetahFwdBwd and AntFwdBwd, every algorithm;
+4. Figure 3: Hopper, Walker2d, Ant, Humanoid, every algorithm but ME-ES (§4.3);
+5. Appendix A.2, in its order: Table 5 on the FwdBwd tasks; Table 6 (EDO-DOS pair and det);
+   Figure 5 (Ward's HAC, BIRCH, spectral); Table 8 (T' = 1, 5, 10, 15, 20); Table 9 (K = 3,
+   5, 7, 9 at the same interactions); Figure 6 (the same K at the same iterations); Figure 7
+   (l = 20, 50, 100, 200). Each is EDO-CS with one setting changed; the task's own setting is
+   its ``env/edocs`` run above, which every such table reads. Table 7 (the time of one
+   selection) is a benchmark, not a run.
 
-Every run spends the paper's budget (T = 3000 ES generations in all, ``Config.num_generations``)
-unless its entry states a fraction of it. GPU time comes in calls of at most ten minutes, so
-``run`` works against a wall-clock budget: it checkpoints every run after every chunk of
+Each task runs its fraction of the paper's budget (T = 3000 ES generations in all,
+``Config.num_generations``; :data:`FRACTIONS`), the largest whole number of iterations within
+it (:func:`budget_generations`), and every table shows the generations each run spent.
+``status`` prices every run from the rates measured in ``experiments/bench_warp_h100.json``
+(:func:`price`) and adds them up; it only reads (the committed partial runs from
+``partial.tgz`` itself where they are not unpacked). GPU time comes in calls of at most ten
+minutes, so ``run`` works against a wall-clock budget: it checkpoints every run after every chunk of
 iterations under ``results/paper/checkpoints/`` (orbax; not committed, carried from one GPU
 call to the next), stops a run at the last chunk end that fits (saving a checkpoint there), and
 the next ``run`` resumes it with the same result as an uninterrupted run. A finished run writes
@@ -30,8 +40,8 @@ rewards, behaviours and task scores, the best policy of each seed (parameters an
 statistics, float32 in base64), and for EDO-CS the archive's behaviours at every chunk end.
 A partial run's ``progress.json`` (GPU seconds and calls so far) sits beside its checkpoint;
 ``pack`` puts the partial runs into ``results/paper/partial.tgz``, committed so that a later
-session, on a fresh checkout, resumes them (every command unpacks it when no checkpoints are
-present).
+session, on a fresh checkout, resumes them (``run`` and ``pack`` unpack it when no checkpoints
+are present).
 """
 
 from __future__ import annotations
@@ -39,13 +49,17 @@ from __future__ import annotations
 import argparse
 import base64
 import concurrent.futures as concurrent_lib
+import contextlib
 import dataclasses
+import math
 import os
 import shutil
 import sys
 import tarfile
+import tempfile
 import threading
 import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -65,6 +79,7 @@ from experiments.common import (  # noqa: E402
     parse_overrides,
     read_json,
     scalar_metrics,
+    whole_iterations,
     write_json,
 )
 
@@ -104,36 +119,109 @@ ONE_PARENT = ("vanilla_es", "nsr_es")
 twelve runs at once take little longer than six, and never longer than the two one after
 the other wherever throughput does not fall with the batch (``BENCHMARKS.md``)."""
 
+FRACTIONS: dict[str, float] = {"antwall": 1.0}
+"""Each task's share of the paper's budget (§4: T = 3000 ES generations), the same for every
+entry of the task so that each table compares its runs at equal budget. AntWall runs the
+paper's whole budget; every other task runs :data:`FRACTION_1000_STEPS` of it, for the price
+that ``paper.py status`` shows (1000-step episodes; HalfCheetah's measured MJX-JAX rate is a
+tenth of AntWall's)."""
+FRACTION_1000_STEPS = 0.2
+"""The budget fraction of every task but AntWall (600 of the paper's 3000 ES generations)."""
+
+
+def task_fraction(env: str) -> float:
+    """The budget fraction of every entry on ``env`` (:data:`FRACTIONS`)."""
+    return FRACTIONS.get(env, FRACTION_1000_STEPS)
+
 
 def figure_entry(env: str, algo: str, figure: str) -> Entry:
-    return Entry(env, algo, figure=figure, together="one_parent" if algo in ONE_PARENT else "")
+    return Entry(env, algo, figure=figure, fraction=task_fraction(env),
+                 together="one_parent" if algo in ONE_PARENT else "")
+
+
+def ablation(env: str, figure: str, *variant: tuple[str, Any], algo: str = "edocs", together: str = "") -> Entry:
+    """An entry of Appendix A.2: EDO-CS (or EDO-DOS) on ``env`` with ``variant`` over the paper's settings."""
+    return Entry(env, algo, tuple(variant), figure=figure, fraction=task_fraction(env), together=together)
+
+
+FWDBWD = ("halfcheetah_fwdbwd", "ant_fwdbwd")
+STANDARD = ("hopper", "walker2d", "ant", "humanoid")
+APPENDIX_TASKS = ("antwall", *FWDBWD)
+"""Table 5's and Table 6's five columns are these three tasks (the FwdBwd ones tested in both
+directions); Figures 5-7 name no task in the text, so they run on the same three."""
+TABLE_8_TASKS = ("halfcheetah_fwdbwd", "walker2d", "hopper")  # Table 8's rows (HalfCheetah twice: Fwd, Bwd)
+TABLE_9_TASKS = ("antwall", "halfcheetah_fwdbwd", "walker2d", "hopper")  # Table 9's rows
+CLUSTERINGS = ("ward", "birch", "spectral")  # Figure 5 beside K-means (the edocs run itself); ward is HAC
+T_PRIMES = (1, 5, 10, 15, 20)  # Table 8's T', and T' = 1, which "fails" (A.2)
+K_VALUES = (3, 5, 7, 9)  # Table 9 and Figure 6
+ARCHIVE_SIZES = (20, 50, 100, 200)
+"""Figure 7's l: the text gives none, so these, which hold both presets' l (20, 100)."""
+
+
+def settings(env: str) -> dict[str, Any]:
+    """The paper's settings of ``env`` (``Config.paper``), or ``Config``'s defaults off the paper's tasks."""
+    return dataclasses.asdict(Config.paper(env) if env in tasks() else Config(env=env))
+
+
+def grid(env: str, field: str, values: tuple, figure: str, *extra: tuple[str, Any]) -> tuple[Entry, ...]:
+    """One EDO-CS entry per value of ``field`` but the task's own: that column of the table is
+    the task's ``env/edocs`` entry (Figure 2, Table 2, Figure 3), run once."""
+    return tuple(ablation(env, figure, (field, v), *extra) for v in values if v != settings(env)[field])
 
 
 PLAN: tuple[Entry, ...] = (
     *(figure_entry("antwall", algo, "Figure 2") for algo in FIGURE_2),
     Entry("antwall", "edocs", (("fixed_lambda", 0.0),), figure="Table 5", together="table5_fixed_lambda"),
     Entry("antwall", "edocs", (("fixed_lambda", 0.5),), figure="Table 5", together="table5_fixed_lambda"),
-    *(figure_entry(env, algo, "Table 2") for env in ("halfcheetah_fwdbwd", "ant_fwdbwd") for algo in FIGURE_2),
+    *(figure_entry(env, algo, "Table 2") for env in FWDBWD for algo in FIGURE_2),
     *(
         figure_entry(env, algo, "Figure 3")
-        for env in ("hopper", "walker2d", "ant", "humanoid")
+        for env in STANDARD
         for algo in FIGURE_2
         if algo != "me_es"  # §4.3: ME-ES needs a grid of the behaviour space, which actions do not give
     ),
+    # Appendix A.2, in the paper's order (Figure 4 is antwall/edocs's snapshots; Table 7 is a
+    # benchmark, not a run). Table 5's AntWall column is above.
+    *(ablation(env, "Table 5", ("fixed_lambda", lam), together="table5_fixed_lambda")
+      for env in FWDBWD for lam in (0.0, 0.5)),
+    *(ablation(env, "Table 6", algo=algo) for env in APPENDIX_TASKS for algo in ("edo_dos_pair", "edo_dos_det")),
+    *(e for env in APPENDIX_TASKS for e in grid(env, "clustering", CLUSTERINGS, "Figure 5")),
+    *(e for env in TABLE_8_TASKS for e in grid(env, "generations_per_iteration", T_PRIMES, "Table 8")),
+    *(e for env in TABLE_9_TASKS for e in grid(env, "num_selected", K_VALUES, "Table 9")),
+    # Figure 6: K at the iterations of K = 5 (T generations per policy slot, Config.budget_per).
+    *(e for env in APPENDIX_TASKS for e in grid(env, "num_selected", K_VALUES, "Figure 6", ("budget_per", "slot"))),
+    *(e for env in APPENDIX_TASKS for e in grid(env, "archive_size", ARCHIVE_SIZES, "Figure 7")),
 )
 
 
-def config_of(entry: Entry, root: Path = ROOT, overrides: dict[str, Any] | None = None) -> Config:
-    """The entry's config: the paper's (Tables 3-4) at its budget fraction, checkpointing every
-    chunk; ``overrides`` (tests, smoke runs) replace fields, and a task without a preset gets
-    ``Config``'s defaults."""
+def budget_generations(env: str, fields: dict[str, Any], fraction: float) -> int:
+    """``Config.num_generations`` of a run at ``fraction`` of the paper's budget: the largest
+    whole number of iterations that fits in it (at least one), so that every K and T' runs as
+    the paper ran them, at the same number of interactions (Table 9: T = 3000 is no multiple
+    of T'·K for K = 7, 9). The generations actually spent are in the run's record
+    (``budget``) and in every table that uses it.
+
+    ``fields``: the run's Config fields over the task's settings. With ``budget_per = "slot"``
+    (Figure 6) T counts each policy slot's generations, and every K runs the iterations of
+    the task's own K."""
+    base = settings(env)
+    merged = {**base, **fields}
+    total = merged["num_generations"] * fraction  # the run's, every policy's generations together
+    t_prime = merged["generations_per_iteration"]
+    if merged.get("budget_per", "run") == "slot":
+        return whole_iterations(total / base["num_selected"], t_prime)  # the task's own K spends `total` so
+    return whole_iterations(total, t_prime * merged["num_selected"])
+
+
+def config_of(entry: Entry, root: Path = ROOT, overrides: dict[str, Any] | None = None,
+              fraction: float | None = None) -> Config:
+    """The entry's config: the paper's (Tables 3-4) at its budget fraction (``fraction``, when
+    given, replaces the entry's: tiny smoke runs), checkpointing every chunk; ``overrides``
+    (tests, smoke runs) replace fields, and a task without a preset gets ``Config``'s defaults."""
     fields = {"algo": entry.algo, "quiet": True, **dict(entry.variant), **(overrides or {})}
+    fields["num_generations"] = budget_generations(entry.env, fields, entry.fraction if fraction is None else fraction)
     config = Config.paper(entry.env, **fields) if entry.env in tasks() else Config(env=entry.env, **fields)
-    algorithm = ALGORITHMS[entry.algo]
-    if entry.fraction != 1.0:
-        step = config.generations_per_iteration * config.num_selected
-        config = config.replace(num_generations=max(step, round(config.num_generations * entry.fraction / step) * step))
-    iterations = num_iterations(algorithm, config)
+    iterations = num_iterations(ALGORITHMS[entry.algo], config)
     chunk = max(1, iterations // CHUNKS_PER_RUN)
     return config.replace(
         log_every=chunk,
@@ -169,15 +257,31 @@ def progress_path(entry: Entry, root: Path = ROOT) -> Path:
     return checkpoint_dir(entry, root) / "progress.json"
 
 
-def state_of(entry: Entry, root: Path = ROOT) -> tuple[str, dict[str, Any]]:
-    """("done" | "partial" | "missing", what is known of the run)."""
+def state_of(entry: Entry, root: Path = ROOT, store: Path | None = None) -> tuple[str, dict[str, Any]]:
+    """("done" | "partial" | "missing", what is known of the run); ``store``: the folder whose
+    ``checkpoints/`` holds the partial runs (default ``root``; :func:`readable_checkpoints`)."""
     result = read_json(result_path(entry, root))
     if result is not None:
         return "done", {"iterations": result["budget"]["iterations"], "gpu_s": result["gpu_s"]}
-    progress = read_json(progress_path(entry, root))
+    progress = read_json(progress_path(entry, root if store is None else store))
     if progress is not None:
         return "partial", progress
     return "missing", {}
+
+
+@contextlib.contextmanager
+def readable_checkpoints(root: Path = ROOT) -> Iterator[Path]:
+    """The folder whose ``checkpoints/`` the partial runs are read from, writing nothing under
+    ``root``: ``root`` itself once its checkpoints are unpacked (after a ``run``), else a
+    temporary folder with ``partial.tgz`` unpacked into it, removed afterwards."""
+    archive = root / PARTIAL
+    if (root / "checkpoints").exists() or not archive.exists():
+        yield root
+        return
+    with tempfile.TemporaryDirectory(prefix="paper-status-") as folder:
+        with tarfile.open(archive) as tar:
+            tar.extractall(folder, filter="data")
+        yield Path(folder)
 
 
 def unpack(root: Path = ROOT) -> None:
@@ -203,17 +307,46 @@ def pack(root: Path = ROOT) -> Path | None:
 
 
 def status(root: Path = ROOT, only: tuple[str, ...] = (), plan: tuple[Entry, ...] = PLAN,
-           overrides: dict[str, Any] | None = None) -> str:
-    """A markdown table: every entry of the plan, done, partial or missing, with its iterations and GPU minutes."""
-    lines = ["| run | for | state | iterations | GPU min | at the last checkpoint |", "|---|---|---|---|---|---|"]
-    for entry in selected(only, plan):
-        state, known = state_of(entry, root)
-        done = known.get("iterations_done", known.get("iterations", 0))
-        total = known.get("iterations", num_iterations(ALGORITHMS[entry.algo], config_of(entry, root, overrides)))
-        gpu = f"{known['gpu_s'] / 60:.1f}" if "gpu_s" in known else ""
-        done = done if state != "missing" else 0
-        now = so_far(entry, root, plan) if state == "partial" else ""
-        lines.append(f"| {entry.key} | {entry.figure} | {state} | {done} / {total} | {gpu} | {now} |")
+           overrides: dict[str, Any] | None = None, rates: dict[str, Rate] | None = None) -> str:
+    """A markdown table: every entry of the plan, done, partial or missing, with its iterations,
+    GPU minutes so far, budget and priced GPU minutes, then the plan's priced total. It only
+    reads: the committed partial runs are read from ``partial.tgz`` when not unpacked."""
+    rates = read_rates() if rates is None else rates
+    lines = ["| run | for | state | iterations | GPU min | budget | priced GPU min | at the last checkpoint |",
+             "|---|---|---|---|---|---|---|---|"]
+    prices = {id(group[0]): price(group, rates=rates, overrides=overrides) for group in programs(plan)}
+    chosen = selected(only, plan)
+    total_s = left_s = 0.0
+    notes: dict[str, int] = {}  # why a task is priced from another's rate, numbered
+    with readable_checkpoints(root) as store:
+        for entry in chosen:
+            state, known = state_of(entry, root, store)
+            config = config_of(entry, root, overrides)
+            done = known.get("iterations_done", known.get("iterations", 0))
+            total = known.get("iterations", num_iterations(ALGORITHMS[entry.algo], config))
+            gpu = f"{known['gpu_s'] / 60:.1f}" if "gpu_s" in known else ""
+            done = done if state != "missing" else 0
+            now = so_far(entry, store, plan) if state == "partial" else ""
+            group = group_of(entry, plan)
+            cost = prices[id(group[0])]
+            if cost is None:
+                priced = "not priced"
+            else:
+                priced = f"{cost.gpu_s / 60:.1f}" + (f" (one program of {len(group)})" if len(group) > 1 else "")
+                if cost.note:
+                    priced += f" [{notes.setdefault(cost.note, len(notes) + 1)}]"
+                if group[0] is entry or group[0] not in chosen:  # a program counts once
+                    total_s += cost.gpu_s
+                    left_s += 0.0 if state == "done" else cost.gpu_s * (1 - done / max(total, 1))
+            budget = f"{config.total_generations} gen. ({config.total_generations / paper_generations(entry.env):.0%})"
+            lines.append(f"| {entry.key} | {entry.figure} | {state} | {done} / {total} | {gpu} | {budget} | "
+                         f"{priced} | {now} |")
+    used = {p.rate.source_line() for p in prices.values() if p is not None}
+    lines += ["", f"Priced: {total_s / 3600:.1f} GPU h for these {len(chosen)} runs, {left_s / 3600:.1f} GPU h of it "
+              "not yet run (planning figures: episode-batch seconds over the batch and episode length, "
+              f"{CALL_S:.0f} s calls that each spend {START_S:.0f} s before their first chunk)."]
+    lines += [f"Rates: {line}." for line in sorted(used)]
+    lines += [f"[{i}] {note}." for note, i in notes.items()]
     return "\n".join(lines)
 
 
@@ -251,6 +384,114 @@ def selected(only: tuple[str, ...], plan: tuple[Entry, ...] = PLAN) -> list[Entr
     return [e for e in plan if not only or {e.env, e.label, e.key, e.figure} & set(only)]
 
 
+# -- price -------------------------------------------------------------------------------
+
+RATES_FILE = Path(__file__).resolve().with_name("bench_warp_h100.json")
+"""The measured MJX-JAX episode-batch seconds that price the plan: ``bench_warp.py``'s speed
+rows (bare vmapped rollout, 32×32 tanh MLP; BENCHMARKS.md, "MJX-Warp against MJX-JAX")."""
+PRICED_FROM: dict[str, tuple[str, str]] = {
+    "antwall": ("antwall", ""),
+    "halfcheetah_fwdbwd": ("halfcheetah_fwdbwd", ""),
+    # No rate is measured for these: the measured task of the same MJX solver settings stands in.
+    "ant_fwdbwd": ("antwall", "no rate of its own: AntWall's (the same Ant, the same solver settings)"),
+    "ant": ("antwall", "no rate of its own: AntWall's (the same Ant, the same solver settings)"),
+    "humanoid": ("antwall", "no rate of its own: AntWall's (Brax's Humanoid has the Ant's solver "
+                 "settings; a larger model, so likely low)"),
+    "hopper": ("halfcheetah_fwdbwd", "no rate of its own: HalfCheetah's (Brax leaves MuJoCo's solver "
+               "defaults on both)"),
+    "walker2d": ("halfcheetah_fwdbwd", "no rate of its own: HalfCheetah's (Brax leaves MuJoCo's solver "
+                 "defaults on both)"),
+}
+"""Each paper task's rate: the measured task it is priced from, and why when that is another task."""
+CALL_S = 535.0  # the wall seconds of one paper.py call (REPRODUCTION.md: run --budget-s 535)
+START_S = 90.0  # a call's seconds before its first chunk ends: 80 s fresh, 103 s resumed (BENCHMARKS.md)
+
+
+@dataclasses.dataclass(frozen=True)
+class Rate:
+    """Measured seconds of one bare episode batch of ``task`` at each measured batch size."""
+
+    task: str
+    episode_length: int
+    seconds: tuple[tuple[int, float], ...]  # (envs, seconds of one episode batch), by envs
+    card: str
+    date: str
+
+    def step_s(self, envs: int) -> float:
+        """Seconds of one physics step of ``envs`` envs in one batch: linear between the measured
+        batches, the smallest's below them (a latency-bound step costs no less with fewer envs),
+        and in proportion to the batch above the largest (throughput-bound)."""
+        sizes = np.asarray([b for b, _ in self.seconds], np.float64)
+        per_step = np.asarray([s for _, s in self.seconds], np.float64) / self.episode_length
+        if envs > sizes[-1]:
+            return float(per_step[-1] * envs / sizes[-1])
+        return float(np.interp(envs, sizes, per_step))
+
+    def source_line(self) -> str:
+        """Where the rate comes from: the task, the card, the date and the file."""
+        return (f"MJX-JAX {self.task} episode batches at {', '.join(str(b) for b, _ in self.seconds)} envs, "
+                f"one {self.card}, {self.date} (experiments/{RATES_FILE.name})")
+
+
+def read_rates(path: Path = RATES_FILE) -> dict[str, Rate]:
+    """The MJX-JAX rates of ``path`` by task, with the card and date of their measurement."""
+    data = read_json(path)
+    if data is None:
+        return {}
+    rows: dict[str, list[tuple[int, float, int]]] = {}
+    for row in data["speed"]:
+        rows.setdefault(row["task"], []).append((row["batch"], row["jax"]["seconds"], row["episode_length"]))
+    card = data["device"].split(": ", 1)[-1]
+    return {
+        task: Rate(task, measured[0][2], tuple(sorted((b, s) for b, s, _ in measured)), card, data["date"])
+        for task, measured in rows.items()
+    }
+
+
+@dataclasses.dataclass(frozen=True)
+class Price:
+    """The planned GPU seconds of one program (an entry, or a group run as one)."""
+
+    gpu_s: float
+    calls: int
+    envs: int  # rollouts in one generation's batch, every run and seed of the program
+    rate: Rate
+    note: str  # why the rate is another task's, or ""
+
+
+def price(entries: list[Entry], seeds: int = len(PAPER_SEEDS), rates: dict[str, Rate] | None = None,
+          overrides: dict[str, Any] | None = None) -> Price | None:
+    """What one program of ``entries`` (one entry, or its ``Entry.together`` group) should cost
+    on the card of the measured rates: each iteration is T' generations of one episode batch of
+    every run's seeds × parents × 2n rollouts, then one evaluation batch of their offspring
+    (BENCHMARKS.md: the six-seed AntWall EDO-CS iteration is 17.35 s measured, 17.2 s so
+    priced); plus :data:`START_S` for each call of :data:`CALL_S`. None off the paper's tasks."""
+    first = entries[0]
+    rates = read_rates() if rates is None else rates
+    if first.env not in PRICED_FROM or PRICED_FROM[first.env][0] not in rates:
+        return None
+    source, note = PRICED_FROM[first.env]
+    rate = rates[source]
+    config = config_of(first, overrides=overrides)
+    parents = sum(ALGORITHMS[e.algo].num_parents(config_of(e, overrides=overrides)) for e in entries)
+    envs = seeds * parents * 2 * config.num_pairs
+    evaluation = seeds * parents * config.eval_episodes
+    length = config.episode_length or rate.episode_length
+    iteration_s = length * (config.generations_per_iteration * rate.step_s(envs) + rate.step_s(evaluation))
+    loop_s = num_iterations(ALGORITHMS[first.algo], config) * iteration_s
+    calls = max(1, math.ceil(loop_s / (CALL_S - START_S)))
+    return Price(loop_s + calls * START_S, calls, envs, rate, note)
+
+
+def programs(plan: tuple[Entry, ...] = PLAN) -> list[list[Entry]]:
+    """The plan's programs in its order: each entry alone, or its ``Entry.together`` group once."""
+    out: list[list[Entry]] = []
+    for entry in plan:
+        if not any(entry in group for group in out):
+            out.append(group_of(entry, plan))
+    return out
+
+
 # -- run ---------------------------------------------------------------------------------
 
 
@@ -263,6 +504,8 @@ def run(
     overrides: dict[str, Any] | None = None,
     start_margin_s: float = START_MARGIN_S,
     concurrent: int = 1,
+    fraction: float | None = None,
+    make_env: Callable[[str], Any] | None = None,
 ) -> None:
     """Runs the plan's unfinished entries in order until ``budget_s`` seconds have passed.
 
@@ -270,6 +513,9 @@ def run(
     own program and checkpoints). A latency-bound program leaves the GPU idle while the host
     waits on MJX's solver loops, and a second one in flight fills that time; a run that fills
     the GPU (K·2n = 1 000 rollouts × 6 seeds) gains nothing from company.
+
+    ``fraction`` replaces every entry's budget fraction and ``make_env`` builds each task's
+    env instead of ``edocs_jax.envs.make`` (both for smoke runs of the whole plan on a CPU).
     """
     if concurrent < 1:
         raise ValueError(f"concurrent = {concurrent} is invalid: the number of runs at once, >= 1")
@@ -292,7 +538,9 @@ def run(
 
     def worker() -> None:
         # An entry that stops before its end stopped for the deadline: so does its worker.
-        while (entries := next_entries()) is not None and run_entries(entries, deadline, seeds, root, overrides):
+        while (entries := next_entries()) is not None and run_entries(
+            entries, deadline, seeds, root, overrides, fraction=fraction, make_env=make_env
+        ):
             pass
 
     if concurrent == 1:
@@ -311,7 +559,8 @@ def run_entry(
 
 
 def run_entries(
-    entries: list[Entry], deadline: float, seeds: tuple[int, ...], root: Path, overrides: dict[str, Any] | None = None
+    entries: list[Entry], deadline: float, seeds: tuple[int, ...], root: Path, overrides: dict[str, Any] | None = None,
+    fraction: float | None = None, make_env: Callable[[str], Any] | None = None,
 ) -> bool:
     """Runs (or resumes) one entry, or one group of entries as one program (``Entry.together``:
     ``train_variants``, one checkpoint), until it finishes or the deadline nears; True if it did."""
@@ -319,7 +568,8 @@ def run_entries(
 
     first = entries[0]
     name = first.key if len(entries) == 1 else f"{first.env}/{first.together} ({', '.join(e.label for e in entries)})"
-    configs = [config_of(entry, root, overrides) for entry in entries]
+    configs = [config_of(entry, root, overrides, fraction) for entry in entries]
+    env = None if make_env is None else make_env(first.env)
     ckpt = Path(configs[0].checkpoint_dir)
     snapshots_path = ckpt / "snapshots.json"
     # Figure 4's archives of an EDO-CS run of its own (a group's would mix its members).
@@ -344,8 +594,8 @@ def run_entries(
 
     def train(resume: bool | str) -> list[Any]:
         if len(configs) == 1:
-            return [train_seeds(configs[0], seeds, resume=resume, on_chunk=on_chunk)]
-        return train_variants(configs, seeds, resume=resume, on_chunk=on_chunk)
+            return [train_seeds(configs[0], seeds, env, resume=resume, on_chunk=on_chunk)]
+        return train_variants(configs, seeds, env, resume=resume, on_chunk=on_chunk)
 
     iterations = num_iterations(ALGORITHMS[first.algo], configs[0])
     print(f"{name}: {iterations} iterations × {len(seeds)} seeds × {len(entries)} run(s)", flush=True)
@@ -379,7 +629,7 @@ def run_entries(
         print(f"  {name}: stopped at {known['iterations_done']} iterations, checkpoint kept", flush=True)
         return False
     for entry, config, result in zip(entries, configs, results, strict=True):
-        write_json(result_path(entry, root), record(entry, config, result, known, snapshots))
+        write_json(result_path(entry, root), record(entry, config, result, known, snapshots, env))
     shutil.rmtree(ckpt, ignore_errors=True)
     print(f"  {name}: finished in {known['gpu_s'] / 60:.1f} GPU min over {known['calls']} call(s)", flush=True)
     return True
@@ -445,10 +695,12 @@ def best_policies(result: Any) -> list[dict[str, Any]]:
     return out
 
 
-def record(entry: Entry, config: Config, result: Any, known: dict[str, Any], snapshots: list | None) -> dict:
+def record(entry: Entry, config: Config, result: Any, known: dict[str, Any], snapshots: list | None,
+           env: Any = None) -> dict:
+    """The finished run's record (module docstring); ``env``: the run's env, None for ``envs.make``'s."""
     from edocs_jax import envs
 
-    spec = envs.task_spec(envs.make(entry.env))
+    spec = envs.task_spec(envs.make(entry.env) if env is None else env)
     per_seed = [scalar_metrics({k: v[i] for k, v in result.metrics.items()}) for i in range(len(result.seeds))]
     archive = result.archive
     return {
@@ -502,7 +754,8 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     only = tuple(args.only)
     overrides = parse_overrides(tuple(args.set))
-    unpack(args.root)
+    if args.command != "status":  # status only reads (it reads partial.tgz where nothing is unpacked)
+        unpack(args.root)
     if args.command == "pack":
         print(pack(args.root) or "no partial run: nothing to pack")
     elif args.command == "status":

@@ -53,13 +53,20 @@ import tyro
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from edocs_jax import envs  # noqa: E402
+from edocs_jax import envs, presets  # noqa: E402
 from edocs_jax.checkpoint import CheckpointError  # noqa: E402
 from edocs_jax.config import Config  # noqa: E402
 from edocs_jax.multi import train_seeds  # noqa: E402
 from edocs_jax.selection import ALGORITHMS, num_iterations  # noqa: E402
 from edocs_jax.train import train  # noqa: E402
-from experiments.common import PAPER_SEEDS, comparable, parse_overrides, scalar_metrics, write_json  # noqa: E402
+from experiments.common import (  # noqa: E402
+    PAPER_SEEDS,
+    comparable,
+    parse_overrides,
+    scalar_metrics,
+    whole_iterations,
+    write_json,
+)
 
 GRID_FIELDS = {
     "generations_per_iteration": "T'",
@@ -163,6 +170,13 @@ def config_of(sweep: Sweep, run: Run) -> Config:
         fields["budget_per"] = "slot"
     fields.update(parse_overrides(sweep.set))
     fields["seed"] = sweep.seeds[0]
+    # The largest whole number of iterations within the budget, so that every K and T' of a
+    # grid runs at (nearly) the same interactions (Table 9); the table shows what each spent.
+    merged = {**dataclasses.asdict(Config()), **(presets.paper_settings(run.env) if sweep.preset == "paper" else {}),
+              **fields}
+    parents = merged["num_selected"] if merged["budget_per"] == "run" else 1
+    per_iteration = merged["generations_per_iteration"] * parents
+    fields["num_generations"] = whole_iterations(merged["num_generations"], per_iteration)
     if sweep.preset == "paper":
         config = Config.paper(run.env, **fields)
     else:
@@ -288,6 +302,12 @@ def budget_note(records: list[dict[str, Any]]) -> str:
     return "Mixed budgets: some runs count T per policy slot, others in all."
 
 
+def generations_spent(record: dict[str, Any]) -> int:
+    """The ES generations a run spent in all, every policy's together (``Config.total_generations``)."""
+    config = record["config"]
+    return config["num_generations"] * (config["num_selected"] if config.get("budget_per", "run") == "slot" else 1)
+
+
 def table(records: list[dict[str, Any]]) -> str:
     labels = list(dict.fromkeys(r["run"].label for r in records))
     by_key = {(r["run"].env, r["run"].label): r for r in records}
@@ -318,6 +338,10 @@ def table(records: list[dict[str, Any]]) -> str:
                 tied = ordered[0] == ordered[-1] and len(ordered) > 1
                 cells.append(f"**{cell}**" if means[label] == ordered[0] and not tied else cell)
             lines.append(f"| {env} | {metric} | " + " | ".join(cells) + " |")
+    spent = {label: generations_spent(r) for (_, label), r in by_key.items() if "config" in r}
+    if len(set(spent.values())) > 1:  # K = 7, 9 spend the largest whole number of iterations within T (Table 9)
+        cells = " | ".join(str(spent.get(label, "n/a")) for label in labels)
+        lines.append(f"| | ES generations spent | {cells} |")
     lines.append(
         "| | average rank | "
         + " | ".join(f"{np.mean(ranks[label]):.2f}" if ranks[label] else "n/a" for label in labels)

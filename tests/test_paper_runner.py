@@ -98,26 +98,36 @@ def test_a_record_holds_the_budget_archive_and_best_policies(tmp_path):
 
 
 def test_the_antwall_table_counts_seeds_past_the_wall_and_names_what_is_owed():
-    def run(best, best_past, any_past, distance):
+    def run(best, best_past, any_past, distance, reached=None):
+        metrics = {"best_reward": [[0.0, b] for b in best],
+                   "best_policy_past_wall": [[0.0, p] for p in best_past],
+                   "archive_any_past_wall": [[0.0, p] for p in any_past],
+                   "best_policy_goal_distance": [[20.0, d] for d in distance],
+                   "archive_min_goal_distance": [[20.0, 1.0] for _ in distance]}
+        if reached is not None:  # a newer run's goal test and diversity
+            metrics |= {"best_policy_reached_goal": reached, "coverage": [[0.1, 0.2], [0.1, 0.4]],
+                        "qd_score": [[5.0, 10.0], [5.0, 30.0]]}
         return {
-            "metrics": {"best_reward": [[0.0, b] for b in best],
-                        "best_policy_past_wall": [[0.0, p] for p in best_past],
-                        "archive_any_past_wall": [[0.0, p] for p in any_past],
-                        "best_policy_goal_distance": [[20.0, d] for d in distance],
-                        "archive_min_goal_distance": [[20.0, 1.0] for _ in distance]},
-            "budget": {"total_generations": 3000, "fraction": 1.0, "env_steps_per_seed": [2.4e8, 2.4e8]},
+            "metrics": metrics,
+            "budget": {"total_generations": 3000, "fraction": 1.0, "env_steps_per_seed": [2.4e8, 2.4e8],
+                       "iterations": 2},
             "gpu_s": 600.0,
         }
 
     # Seed 2's archive holds a policy past the wall, but not its best one; the distance is
     # the best policy's (the archive's closest, 1.0, is another column's business).
-    records = {"antwall/edocs": run([-1000.0, -3000.0], [1.0, 0.0], [1.0, 1.0], [2.0, 10.0])}
+    records = {"antwall/edocs": run([-1000.0, -3000.0], [1.0, 0.0], [1.0, 1.0], [2.0, 10.0]),
+               "antwall/qd_rl": run([-1000.0, -3000.0], [1.0, 0.0], [1.0, 1.0], [2.0, 10.0],
+                                    reached=[[0.0, 1.0], [0.0, 0.0]])}
     table = paper_report.antwall_table(records)
     assert "| best policy past the wall | any policy past the wall | best policy's distance to goal |" in table
     row = next(line for line in table.splitlines() if line.startswith("| edocs |"))
-    assert row == "| edocs | -2000 ± 1e+03 | 1 / 2 | 2 / 2 | 6 ± 4 | 3000 gen. (100%), 240M steps/seed | 10.0 |"
-    assert "| vanilla_es | owed |" in table
-    assert "| 0.5 | owed |" in paper_report.table5(records)
+    assert row == ("| edocs | -2000 ± 1e+03 | 1 / 2 | 2 / 2 | 6 ± 4 | not recorded | not recorded | not recorded | "
+                   "not recorded | 3000 gen. (100%), 240M steps/seed | 10.0 |")
+    # The goal reached by seed 1's best policy at iteration 2 of 1500 generations; never by seed 2's.
+    row = next(line for line in table.splitlines() if line.startswith("| qd_rl |"))
+    assert "| 6 ± 4 | 1 / 2 | 3000, never | 0.3 ± 0.1 | 20 ± 10 |" in row
+    assert "| vanilla_es | owed |" in table and all(line.count("|") == 12 for line in table.splitlines())
 
 
 @pytest.mark.slow  # CI runs it (.ci/run)

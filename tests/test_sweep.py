@@ -173,3 +173,18 @@ def test_an_unknown_name_is_one_line_naming_the_valid_ones(flag, value, message,
         sweep.main(sweep.Sweep(**{flag: (value,)}, results_dir=tmp_path))
     assert str(exit_.value).startswith(message) and "\n" not in str(exit_.value)
     assert not any(tmp_path.iterdir())  # refused before anything is written
+
+
+def test_the_documented_k_grid_runs_every_k_at_whole_iterations_within_the_budget():
+    """The module docstring's Table 9 example (K = 3, 5, 7, 9 at the default T = 2000 and
+    T' = 10): no K is refused; each runs the largest whole number of iterations within T, and
+    the table shows the generations each spent."""
+    s = sweep.Sweep(algos=("edocs",), grid_num_selected=(3, 5, 7, 9))
+    configs = [sweep.config_of(s, run) for run in sweep.runs_of(s)]
+    # 2000 // 30 = 66 iterations of 30, 2000 // 50 = 40 of 50, 2000 // 70 = 28 of 70, 2000 // 90 = 22 of 90
+    assert [c.total_generations for c in configs] == [1980, 2000, 1960, 1980]
+    assert [num_iterations(ALGORITHMS["edocs"], c) for c in configs] == [66, 40, 28, 22]
+    one_seed = [{"env_steps": [1.0], "best_reward": [0.0], "archive_min_goal_distance": [1.0]}]
+    records = [{"run": run, "config": sweep.comparable(c), "seeds": [0], "metrics": one_seed}
+               for run, c in zip(sweep.runs_of(s), configs, strict=True)]
+    assert "| | ES generations spent | 1980 | 2000 | 1960 | 1980 |" in sweep.table(records)

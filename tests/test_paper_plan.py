@@ -1,0 +1,198 @@
+"""experiments/paper.py's plan, budgets and prices, and paper_report.py's tables, without
+training: every table and figure of the paper has its entries, K and T' that do not divide
+T run whole iterations, the price follows the measured rates, ``status`` only reads, and the
+report computes the paper's ranking, rank tests and goal-reaching from a run's record."""
+
+from __future__ import annotations
+
+import shutil
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from experiments import paper, paper_report  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+FIGURE_2_KEYS = ["antwall/edocs", "antwall/qd_rl", "antwall/vanilla_es", "antwall/nsr_es", "antwall/dvd_es",
+                 "antwall/cvt_es", "antwall/me_es", "antwall/edocs_fixed_lambda0.0", "antwall/edocs_fixed_lambda0.5"]
+
+
+def keys(figure: str) -> set[str]:
+    return {e.key for e in paper.PLAN if e.figure == figure}
+
+
+def test_the_plan_holds_every_table_and_figure_with_antwall_first():
+    # The committed partial run resumes only if the AntWall entries keep their keys and paths.
+    assert [e.key for e in paper.PLAN[:9]] == FIGURE_2_KEYS
+    assert paper.checkpoint_dir(paper.PLAN[0]) == ROOT / "results" / "paper" / "checkpoints" / "antwall" / "edocs"
+    assert len({e.key for e in paper.PLAN}) == len(paper.PLAN)
+    fwdbwd = ("halfcheetah_fwdbwd", "ant_fwdbwd")
+    assert keys("Table 5") == {f"{env}/edocs_fixed_lambda{lam}" for env in ("antwall", *fwdbwd) for lam in (0.0, 0.5)}
+    assert keys("Table 6") == {f"{env}/{a}" for env in ("antwall", *fwdbwd) for a in ("edo_dos_pair", "edo_dos_det")}
+    assert keys("Figure 5") == {f"{env}/edocs_clustering{c}" for env in ("antwall", *fwdbwd)
+                                for c in ("ward", "birch", "spectral")}
+    # T' = 5 is these tasks' own (their Table 2 / Figure 3 run); T' = 1 is the setting that "fails".
+    table_8 = ("halfcheetah_fwdbwd", "walker2d", "hopper")
+    assert keys("Table 8") == {f"{env}/edocs_generations_per_iteration{t}" for env in table_8 for t in (1, 10, 15, 20)}
+    table_9 = ("antwall", *table_8)
+    assert keys("Table 9") == {f"{env}/edocs_num_selected{k}" for env in table_9 for k in (3, 7, 9)}
+    assert keys("Figure 6") == {f"{env}/edocs_num_selected{k}_budget_perslot" for env in ("antwall", *fwdbwd)
+                                for k in (3, 7, 9)}
+    assert keys("Figure 7") == {"antwall/edocs_archive_size50", "antwall/edocs_archive_size100",
+                                "antwall/edocs_archive_size200", "halfcheetah_fwdbwd/edocs_archive_size20",
+                                "halfcheetah_fwdbwd/edocs_archive_size50", "halfcheetah_fwdbwd/edocs_archive_size200",
+                                "ant_fwdbwd/edocs_archive_size20", "ant_fwdbwd/edocs_archive_size50",
+                                "ant_fwdbwd/edocs_archive_size200"}
+    assert len(keys("Table 2")) == 14 and len(keys("Figure 3")) == 24
+    # Every entry of a task runs at the task's one fraction, so each table compares at equal budget.
+    assert {e.fraction for e in paper.PLAN if e.env == "antwall"} == {1.0}
+    assert {e.fraction for e in paper.PLAN if e.env != "antwall"} == {paper.FRACTION_1000_STEPS}
+
+
+def test_the_partial_antwall_run_keeps_its_settings():
+    config = paper.config_of(paper.PLAN[0])
+    assert (config.num_generations, config.num_selected, config.generations_per_iteration, config.archive_size,
+            config.sigma, config.learning_rate, config.num_pairs, config.episode_length) == (
+        3000, 5, 10, 20, 0.025, 0.015, 100, 400)
+    assert (config.log_every, config.checkpoint_every, config.budget_per) == (2, 2, "run")
+
+
+@pytest.mark.parametrize("k, generations, iterations", [(3, 3000, 100), (7, 2940, 42), (9, 2970, 33)])
+def test_table_9_runs_every_k_at_whole_iterations_within_the_budget(k, generations, iterations):
+    """T = 3000 at T' = 10 is 100 iterations of K = 3, 42 of K = 7 (2940 generations: 43 would
+    be 3010) and 33 of K = 9 (2970)."""
+    entry = next(e for e in paper.PLAN if e.key == f"antwall/edocs_num_selected{k}")
+    config = paper.config_of(entry)
+    assert config.total_generations == generations
+    assert paper.num_iterations(paper.ALGORITHMS["edocs"], config) == iterations
+
+
+@pytest.mark.parametrize("k", [3, 7, 9])
+def test_figure_6_runs_every_k_for_the_iterations_of_k_5(k):
+    entry = next(e for e in paper.PLAN if e.key == f"antwall/edocs_num_selected{k}_budget_perslot")
+    config = paper.config_of(entry)
+    assert paper.num_iterations(paper.ALGORITHMS["edocs"], config) == 60  # antwall/edocs's
+    assert config.total_generations == 600 * k
+
+
+def test_a_tiny_fraction_runs_one_iteration():
+    for entry in (paper.PLAN[0], paper.PLAN[2]):  # EDO-CS: K·T' = 50 generations; Vanilla ES: T' = 10
+        config = paper.config_of(entry, fraction=1e-9)
+        assert paper.num_iterations(paper.ALGORITHMS[entry.algo], config) in (1, 5)
+        assert config.total_generations == 50
+
+
+RATE = paper.Rate("antwall", 400, ((1000, 4.0),), "card X", "2000-01-01")  # 0.01 s a step up to 1000 envs
+
+
+def test_a_rate_is_flat_below_its_batches_linear_between_and_proportional_above():
+    rate = paper.Rate("t", 100, ((10, 1.0), (30, 2.0)), "c", "d")
+    assert rate.step_s(5) == pytest.approx(0.01) and rate.step_s(10) == pytest.approx(0.01)
+    assert rate.step_s(20) == pytest.approx(0.015) and rate.step_s(90) == pytest.approx(0.06)
+
+
+def test_a_program_is_priced_from_its_batch_iterations_and_calls():
+    # antwall/edocs, six seeds: 6 × 5 × 200 = 6000 envs, 0.06 s a step; the evaluation's 30 envs
+    # 0.01 s. An iteration: 400 × (10 × 0.06 + 0.01) = 244 s; 60 of them 14 640 s, in
+    # ceil(14640 / 445) = 33 calls of 535 s with 90 s to their first chunk: 14 640 + 33 × 90.
+    cost = paper.price([paper.PLAN[0]], rates={"antwall": RATE})
+    assert (cost.envs, cost.calls) == (6000, 33) and cost.gpu_s == pytest.approx(14640 + 33 * 90)
+    # Table 5's pair is one program of twice the batch: 12 000 envs, 0.12 s a step, 60 envs 0.01 s.
+    pair = paper.group_of(paper.PLAN[7])
+    cost = paper.price(pair, rates={"antwall": RATE})
+    loop = 60 * 400 * (10 * 0.12 + 0.01)
+    assert cost.envs == 12000 and cost.gpu_s == pytest.approx(loop + np.ceil(loop / 445) * 90)
+    assert paper.price([paper.Entry("point_maze", "edocs")], rates={"antwall": RATE}) is None
+
+
+def test_the_priced_antwall_iteration_is_the_measured_one():
+    """BENCHMARKS.md: the six-seed EDO-CS AntWall iteration took 17.35 s on the H100 (the
+    partial run's chunks); priced from the bare-rollout rates of the same card, within 2 %."""
+    cost = paper.price([paper.PLAN[0]])
+    assert cost.rate.card == "NVIDIA H100 80GB HBM3" and cost.rate.date == "2026-12-15"
+    iteration_s = (cost.gpu_s - cost.calls * paper.START_S) / 60
+    assert iteration_s == pytest.approx(17.35, rel=0.02)
+
+
+def test_the_plan_total_counts_each_program_once():
+    plan = (paper.PLAN[0], paper.PLAN[7], paper.PLAN[8])  # antwall/edocs, and the fixed-λ pair as one program
+    text = paper.status(ROOT / "no such folder", plan=plan, rates={"antwall": RATE})
+    alone = 14640 + 33 * 90
+    loop = 60 * 400 * (10 * 0.12 + 0.01)
+    pair = loop + np.ceil(loop / 445) * 90
+    assert f"Priced: {(alone + pair) / 3600:.1f} GPU h for these 3 runs" in text
+    assert "Rates: MJX-JAX antwall episode batches at 1000 envs, one card X, 2000-01-01" in text
+    assert f"| {pair / 60:.1f} (one program of 2) |" in text
+
+
+def test_status_reads_the_committed_partial_run_and_writes_nothing(tmp_path):
+    shutil.copy(ROOT / "results" / "paper" / paper.PARTIAL, tmp_path / paper.PARTIAL)
+
+    def tree() -> dict[str, tuple[int, int]]:
+        return {str(p.relative_to(tmp_path)): (p.stat().st_size, p.stat().st_mtime_ns) for p in tmp_path.rglob("*")}
+
+    before = tree()
+    text = paper.status(tmp_path)
+    assert tree() == before  # nothing unpacked, nothing written
+    row = next(line for line in text.splitlines() if line.startswith("| antwall/edocs |"))
+    assert "| partial | 38 / 60 | 14.0 | 3000 gen. (100%) |" in row and "best reward" in row
+    assert "NVIDIA H100 80GB HBM3, 2026-12-15 (experiments/bench_warp_h100.json)" in text
+    assert f"for these {len(paper.PLAN)} runs" in text
+
+
+def test_the_performance_ranking_is_the_papers_own_on_its_numbers():
+    ranks = paper_report.average_ranks([np.asarray(v) for v in paper_report.PAPER_TABLE_2.values()])
+    assert ranks.tolist() == [1, 3, 3.5, 3.75, 4.75, 5.25, 6.75]  # Table 2's last row
+    assert paper_report.average_ranks([np.array([1.0, 1.0, 0.0])]).tolist() == [1.5, 1.5, 3]
+
+
+def test_the_rank_test_is_one_sided_and_exact():
+    high, low = np.arange(10.0, 16.0), np.arange(6.0)
+    assert paper_report.rank_test(high, low) == pytest.approx(1 / 924)  # C(12, 6) orderings, one all above
+    assert paper_report.rank_test(low, high) == pytest.approx(1.0)
+
+
+def record(metrics: dict, iterations: int = 3, total: int = 150, snapshots: list | None = None) -> dict:
+    return {"metrics": metrics, "budget": {"total_generations": total, "iterations": iterations, "fraction": 0.05,
+                                           "env_steps_per_seed": [1e6]}, "gpu_s": 60.0, "seeds": [0, 1],
+            "label": "edocs", "env": "antwall", "snapshots": snapshots}
+
+
+def test_the_goal_is_first_reached_at_the_first_iteration_whose_best_policy_is_there():
+    r = record({"best_policy_reached_goal": [[np.nan, 1.0, 0.0], [0.0, 0.0, 0.0]]})
+    assert paper_report.first_iteration(r) == [2, None]
+    assert paper_report.first_cell(r) == "100, never"  # 2 iterations of 50 generations
+    assert paper_report.first_cell(record({})) == paper_report.NOT_RECORDED
+
+
+def test_cells_show_the_generations_spent_and_what_an_older_run_lacks():
+    r = record({"best_reward": [[0.0, 1.0, 2.0], [0.0, 1.0, 4.0]]}, total=2940)
+    assert paper_report.result_cell(r, "best_reward") == "3 ± 1 (2940 gen.)"
+    assert paper_report.result_cell(r, "coverage") == paper_report.NOT_RECORDED
+    assert paper_report.result_cell(None, "best_reward") == "owed"
+    table = paper_report.grid_table({"antwall/edocs_num_selected7": r}, "num_selected", (5, 7), "K",
+                                    [("antwall", "best_reward", "AntWall")])
+    assert table.splitlines()[-1] == "| AntWall | owed | 3 ± 1 (2940 gen.) |"
+
+
+def test_figure_4_draws_the_runs_own_clusters_or_says_they_were_not_recorded(tmp_path, monkeypatch):
+    import edocs_jax.kmeans  # noqa: F401 - the module, which edocs_jax's function of the same name hides
+
+    def no_clustering(*args, **kwargs):
+        raise AssertionError("the report clustered the archive again")
+
+    monkeypatch.setattr(sys.modules["edocs_jax.kmeans"], "kmeans", no_clustering)
+    descriptors = np.zeros((2, 3, 2)).tolist()
+    old = [{"iteration": i, "descriptors": descriptors, "valid": [[True] * 3] * 2} for i in (2, 4)]
+    new = [{"iteration": i, "descriptors": descriptors, "valid": [[True] * 3] * 2, "labels": [[0, 1, 1]] * 2}
+           for i in (6, 8, 10, 12)]
+    lines = paper_report.figure4_text(record({}, snapshots=old), tmp_path)
+    assert "Clusters not recorded at iterations 2-4 (2 snapshots" in lines[0]
+    assert "Fewer than four snapshots hold their clusters (0)" in " ".join(lines)
+    lines = paper_report.figure4_text(record({}, snapshots=old + new), tmp_path)
+    assert "![Figure 4](figures/antwall_figure4.png)" in lines and (tmp_path / "antwall_figure4.png").exists()
+    assert "coverage not recorded" in " ".join(lines)
