@@ -317,6 +317,7 @@ def status(root: Path = ROOT, only: tuple[str, ...] = (), plan: tuple[Entry, ...
     prices = {id(group[0]): price(group, rates=rates, overrides=overrides) for group in programs(plan)}
     chosen = selected(only, plan)
     total_s = left_s = 0.0
+    by_figure: dict[str, float] = {}
     notes: dict[str, int] = {}  # why a task is priced from another's rate, numbered
     with readable_checkpoints(root) as store:
         for entry in chosen:
@@ -337,6 +338,7 @@ def status(root: Path = ROOT, only: tuple[str, ...] = (), plan: tuple[Entry, ...
                     priced += f" [{notes.setdefault(cost.note, len(notes) + 1)}]"
                 if group[0] is entry or group[0] not in chosen:  # a program counts once
                     total_s += cost.gpu_s
+                    by_figure[entry.figure] = by_figure.get(entry.figure, 0.0) + cost.gpu_s
                     left_s += 0.0 if state == "done" else cost.gpu_s * (1 - done / max(total, 1))
             budget = f"{config.total_generations} gen. ({config.total_generations / paper_generations(entry.env):.0%})"
             lines.append(f"| {entry.key} | {entry.figure} | {state} | {done} / {total} | {gpu} | {budget} | "
@@ -345,6 +347,8 @@ def status(root: Path = ROOT, only: tuple[str, ...] = (), plan: tuple[Entry, ...
     lines += ["", f"Priced: {total_s / 3600:.1f} GPU h for these {len(chosen)} runs, {left_s / 3600:.1f} GPU h of it "
               "not yet run (planning figures: episode-batch seconds over the batch and episode length, "
               f"{CALL_S:.0f} s calls that each spend {START_S:.0f} s before their first chunk)."]
+    if len(by_figure) > 1:
+        lines.append("By table or figure: " + ", ".join(f"{f} {s / 3600:.1f} h" for f, s in by_figure.items()) + ".")
     lines += [f"Rates: {line}." for line in sorted(used)]
     lines += [f"[{i}] {note}." for note, i in notes.items()]
     return "\n".join(lines)

@@ -169,12 +169,37 @@ def first_cell(record: dict[str, Any]) -> str:
     return ", ".join("never" if f is None else f"{f * per_iteration:.0f}" for f in firsts)
 
 
-def rank_test(a: np.ndarray, b: np.ndarray) -> float:
+def rank_test(a: np.ndarray, b: np.ndarray, alternative: str = "greater") -> float:
     """p of the one-sided Mann-Whitney U test that ``a``'s seeds score higher than ``b``'s
-    (exact; with six seeds each the smallest p is 1/924)."""
+    (``alternative="less"``: lower). Exact without ties (with six seeds each the smallest p is
+    1/924), by the normal approximation with them (scipy's "auto")."""
     from scipy.stats import mannwhitneyu
 
-    return float(mannwhitneyu(a, b, alternative="greater", method="exact").pvalue)
+    return float(mannwhitneyu(a, b, alternative=alternative, method="auto").pvalue)
+
+
+def at_fraction(record: dict[str, Any], metric: str, fraction: float) -> np.ndarray:
+    """Per seed, ``metric`` at the end of the first iteration that has spent ``fraction`` of
+    the run's ES generations (1.0: the final value)."""
+    iterations = record["budget"]["iterations"]
+    index = min(iterations, max(1, int(np.ceil(fraction * iterations - 1e-9)))) - 1
+    return np.asarray([seed[index] for seed in record["metrics"][metric]], np.float64)
+
+
+def points_at_or_above(a: dict[str, Any], b: dict[str, Any], metric: str = "best_reward", points: int = 20) -> int:
+    """At how many of ``points`` equal shares of the budget (1/20, 2/20, ... 1) run ``a``'s mean
+    ``metric`` is at least run ``b``'s: Figure 3's "curves always below that of EDO-CS"."""
+    shares = np.arange(1, points + 1) / points
+    return int(sum(np.mean(at_fraction(a, metric, f)) >= np.mean(at_fraction(b, metric, f)) for f in shares))
+
+
+def generations_to_goal(record: dict[str, Any]) -> np.ndarray | None:
+    """Per seed, the ES generations spent when its best policy first reaches the goal (inf: never)."""
+    firsts = first_iteration(record)
+    if firsts is None:
+        return None
+    per_iteration = record["budget"]["total_generations"] / record["budget"]["iterations"]
+    return np.asarray([np.inf if f is None else f * per_iteration for f in firsts], np.float64)
 
 
 def average_ranks(rows: list[np.ndarray]) -> np.ndarray:
@@ -215,6 +240,29 @@ def antwall_table(records: dict[str, dict[str, Any]]) -> str:
             lines.append(f"| {algo} | owed |" + " |" * (n + 1))
             continue
         lines.append(f"| {algo} | {wall_cells(r)} | {budget_cell(r)} | {r['gpu_s'] / 60:.1f} |")
+    return "\n".join(lines)
+
+
+def antwall_claims(records: dict[str, dict[str, Any]]) -> str:
+    """What Figure 2's rules read (REPRODUCTION.md): per algorithm, the best reward at 20 % of
+    the budget (NSR-ES "can converge fast"), the seeds whose best policy ends at the goal and the
+    median generations it took, and the one-sided rank test that EDO-CS got there earlier."""
+    lines = ["| algorithm | best reward at 20 % of the budget | best policy at the goal | median ES generations to "
+             "the goal | EDO-CS earlier: p |", "|---|---|---|---|---|"]
+    edocs = records.get("antwall/edocs")
+    reference = generations_to_goal(edocs) if edocs is not None else None
+    for algo in FIGURE_2:
+        r = records.get(f"antwall/{algo}")
+        if r is None:
+            lines.append(f"| {algo} | owed | | | |")
+            continue
+        early = cell(at_fraction(r, "best_reward", 0.2))
+        to_goal = generations_to_goal(r)
+        if to_goal is None:
+            lines.append(f"| {algo} | {early} | {NOT_RECORDED} | | |")
+            continue
+        p = "" if reference is None or algo == "edocs" else f"{rank_test(reference, to_goal, 'less'):.3g}"
+        lines.append(f"| {algo} | {early} | {seeds_passing(r, REACHED)} | {np.median(to_goal):.0f} | {p} |")
     return "\n".join(lines)
 
 
@@ -268,6 +316,17 @@ def figure3_table(records: dict[str, dict[str, Any]]) -> str:
             ps = ", ".join(f"{a} {rank_test(final(runs[0], 'best_reward'), final(r, 'best_reward')):.3g}"
                            for a, r in zip(algos[1:], runs[1:], strict=True))
         lines.append(f"| {env} | " + " | ".join(result_cell(r, "best_reward") for r in runs) + f" | {ps} |")
+    lines += ["", "| task | EDO-CS's mean at or above DvD-ES's, of 20 points | at or above QD-RL's | "
+              "Vanilla ES, NSR-ES at 20 % of the budget | EDO-CS at 20 % |", "|---|---|---|---|---|"]
+    for env in STANDARD:
+        runs = {a: records.get(f"{env}/{a}") for a in ("edocs", "dvd_es", "qd_rl", "vanilla_es", "nsr_es")}
+        if any(r is None for r in runs.values()):
+            lines.append(f"| {env} | owed | | | |")
+            continue
+        early = ", ".join(cell(at_fraction(runs[a], "best_reward", 0.2)) for a in ("vanilla_es", "nsr_es"))
+        lines.append(f"| {env} | {points_at_or_above(runs['edocs'], runs['dvd_es'])} | "
+                     f"{points_at_or_above(runs['edocs'], runs['qd_rl'])} | {early} | "
+                     f"{cell(at_fraction(runs['edocs'], 'best_reward', 0.2))} |")
     return "\n".join(lines)
 
 
@@ -424,8 +483,12 @@ def figure4_text(record: dict[str, Any] | None, figures: Path) -> list[str]:
     else:
         parts.append(f"Fewer than four snapshots hold their clusters ({len(labelled)}): no figure.")
     diversity = [f"{m} {result_cell(record, m, with_budget=False)}" for m in DIVERSITY]
-    parts += ["", "At the end of the run: " + "; ".join(diversity) + ".", ""]
-    return parts
+    parts += ["", "At the end of the run: " + "; ".join(diversity) + "."]
+    if "coverage" in record["metrics"]:  # Figure 4's rule: the clusters spread over more of the space
+        rose = int(np.sum(at_fraction(record, "coverage", 1.0) > at_fraction(record, "coverage", 0.25)))
+        seeds = len(record["seeds"])
+        parts.append(f"Coverage higher at the end than at 25 % of the budget in {rose} of {seeds} seeds.")
+    return parts + [""]
 
 
 # -- the report ---------------------------------------------------------------------------
@@ -437,7 +500,8 @@ def report(root: Path = ROOT) -> str:
     figures = root / "figures"
     parts = ["# Paper runs: summary (generated by `python experiments/paper_report.py`)", "",
              "Cells: mean ± std over seeds of the final value, with the ES generations the run spent.", "",
-             "## Status", "", status(root), "", "## AntWall (Figure 2)", "", antwall_table(records), ""]
+             "## Status", "", status(root), "", "## AntWall (Figure 2)", "", antwall_table(records), "",
+             antwall_claims(records), ""]
     for env in ("antwall", *FWDBWD, *STANDARD):  # Figure 2's curves, then Figure 3's for every task
         name = f"{env}_best_reward.png"
         if learning_curves(records, env, "best_reward", figures / name,

@@ -196,3 +196,26 @@ def test_figure_4_draws_the_runs_own_clusters_or_says_they_were_not_recorded(tmp
     lines = paper_report.figure4_text(record({}, snapshots=old + new), tmp_path)
     assert "![Figure 4](figures/antwall_figure4.png)" in lines and (tmp_path / "antwall_figure4.png").exists()
     assert "coverage not recorded" in " ".join(lines)
+
+
+def test_a_value_at_a_share_of_the_budget_is_the_first_iteration_that_spent_it():
+    r = record({"best_reward": [[1.0, 2.0, 3.0, 4.0, 5.0], [1.0, 1.0, 1.0, 1.0, 9.0]]}, iterations=5, total=250)
+    assert paper_report.at_fraction(r, "best_reward", 0.2).tolist() == [1.0, 1.0]  # 1 of 5 iterations
+    assert paper_report.at_fraction(r, "best_reward", 0.5).tolist() == [3.0, 1.0]  # the 3rd: 2.5 rounds up
+    assert paper_report.at_fraction(r, "best_reward", 1.0).tolist() == [5.0, 9.0]
+    lower = record({"best_reward": [[1.0, 2.0, 3.0, 4.0, 6.0]] * 2}, iterations=5, total=250)
+    # Means: r 1, 1.5, 2, 2.5, 7; lower 1, 2, 3, 4, 6: r is at or above at the 1st (tie) and 5th of 5 points.
+    assert paper_report.points_at_or_above(r, lower, points=5) == 2
+
+
+def test_earlier_at_the_goal_is_a_one_sided_test_on_generations_with_never_last():
+    fast = record({"best_policy_reached_goal": [[0, 1, 1], [1, 1, 1]], "best_reward": [[0, 1, 2]] * 2})
+    slow = record({"best_policy_reached_goal": [[0, 0, 1], [0, 0, 0]], "best_reward": [[0, 1, 2]] * 2})
+    assert paper_report.generations_to_goal(fast).tolist() == [100.0, 50.0]
+    assert paper_report.generations_to_goal(slow).tolist() == [150.0, np.inf]
+    table = paper_report.antwall_claims({"antwall/edocs": fast, "antwall/qd_rl": slow})
+    qd_rl = next(line for line in table.splitlines() if line.startswith("| qd_rl |"))
+    # Every one of the 4 (EDO-CS, QD-RL) seed pairs is earlier: exact p = 1 / C(4, 2) = 1/6.
+    # At 20 % of 3 iterations (the first) both best rewards are 0.
+    assert qd_rl == f"| qd_rl | 0 ± 0 | 1 / 2 | inf | {1 / 6:.3g} |"
+    assert "| vanilla_es | owed |" in table
