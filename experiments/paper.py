@@ -318,6 +318,7 @@ def status(root: Path = ROOT, only: tuple[str, ...] = (), plan: tuple[Entry, ...
     chosen = selected(only, plan)
     total_s = left_s = 0.0
     by_figure: dict[str, float] = {}
+    counted: set[int] = set()  # the programs already added: a group's price counts once
     notes: dict[str, int] = {}  # why a task is priced from another's rate, numbered
     with readable_checkpoints(root) as store:
         for entry in chosen:
@@ -336,7 +337,8 @@ def status(root: Path = ROOT, only: tuple[str, ...] = (), plan: tuple[Entry, ...
                 priced = f"{cost.gpu_s / 60:.1f}" + (f" (one program of {len(group)})" if len(group) > 1 else "")
                 if cost.note:
                     priced += f" [{notes.setdefault(cost.note, len(notes) + 1)}]"
-                if group[0] is entry or group[0] not in chosen:  # a program counts once
+                if id(group[0]) not in counted:
+                    counted.add(id(group[0]))
                     total_s += cost.gpu_s
                     by_figure[entry.figure] = by_figure.get(entry.figure, 0.0) + cost.gpu_s
                     left_s += 0.0 if state == "done" else cost.gpu_s * (1 - done / max(total, 1))

@@ -363,14 +363,20 @@ def grid_table(records: dict[str, dict[str, Any]], field: str, values: tuple, sy
     return "\n".join(lines)
 
 
-def appendix_rows(tasks: tuple[str, ...]) -> list[tuple[str, str, str]]:
-    """A table's rows for ``tasks``: HalfCheetahFwdBwd and AntFwdBwd as their two test tasks."""
+TASK_NAMES = {"antwall": "AntWall", "halfcheetah_fwdbwd": "HalfCheetahFwdBwd", "ant_fwdbwd": "AntFwdBwd",
+              "hopper": "Hopper", "walker2d": "Walker2d", "ant": "Ant", "humanoid": "Humanoid"}
+
+
+def appendix_rows(tasks: tuple[str, ...], test_tasks: bool = True) -> list[tuple[str, str, str]]:
+    """A table's rows for ``tasks``: the best reward, and for HalfCheetahFwdBwd and AntFwdBwd
+    their two test tasks instead (``test_tasks``; Table 9 has one HalfCheetahFwdBwd row, the
+    trained task's own best reward, which is what it reads there: the paper does not say)."""
     rows = []
     for env in tasks:
-        if env in FWDBWD:
+        if env in FWDBWD and test_tasks:
             rows += [(e, f"archive_max_{d}", name) for e, d, name in TEST_TASKS if e == env]
         else:
-            rows.append((env, "best_reward", env))
+            rows.append((env, "best_reward", TASK_NAMES.get(env, env)))
     return rows
 
 
@@ -520,7 +526,7 @@ def report(root: Path = ROOT) -> str:
     parts += ["## Table 8", "", grid_table(records, "generations_per_iteration", T_PRIMES, "T'",
                                            appendix_rows(TABLE_8_TASKS)), ""]
     parts += ["## Table 9 (the same interactions)", "", grid_table(records, "num_selected", K_VALUES, "K",
-                                                                   appendix_rows(TABLE_9_TASKS)), ""]
+                                                                   appendix_rows(TABLE_9_TASKS, test_tasks=False)), ""]
     parts += ["## Figure 6 (the same iterations; final values)", "", grid_table(
         records, "num_selected", K_VALUES, "K", appendix, extra="_budget_perslot"), ""]
     parts += ["## Figure 7 (final values)", "", grid_table(records, "archive_size", ARCHIVE_SIZES, "l", appendix), ""]

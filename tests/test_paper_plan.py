@@ -219,3 +219,14 @@ def test_earlier_at_the_goal_is_a_one_sided_test_on_generations_with_never_last(
     # At 20 % of 3 iterations (the first) both best rewards are 0.
     assert qd_rl == f"| qd_rl | 0 ± 0 | 1 / 2 | inf | {1 / 6:.3g} |"
     assert "| vanilla_es | owed |" in table
+
+
+def test_the_report_of_no_finished_run_owes_every_table(tmp_path):
+    shutil.copy(ROOT / "results" / "paper" / paper.PARTIAL, tmp_path / paper.PARTIAL)
+    text = paper_report.report(tmp_path)
+    assert not (tmp_path / "checkpoints").exists()
+    for heading in ("## AntWall (Figure 2)", "## Figure 4", "## Table 2", "## Figure 3", "## Table 5", "## Table 6",
+                    "## Figure 5", "## Table 8", "## Table 9", "## Figure 6", "## Figure 7"):
+        assert heading in text
+    assert "| Performance Ranking | owed |" in text and "owed: antwall/edocs has not finished." in text
+    assert "| AntWall | owed | owed | owed | owed |" in text  # Table 9's row: K = 3, 5, 7, 9
