@@ -40,7 +40,7 @@ rewards, behaviours and task scores, the best policy of each seed (parameters an
 statistics, float32 in base64), and for EDO-CS the archive's behaviours at every chunk end.
 A partial run's ``progress.json`` (GPU seconds and calls so far) sits beside its checkpoint;
 ``pack`` puts the partial runs into ``results/paper/partial.tgz``, committed so that a later
-session, on a fresh checkout, resumes them (``run`` and ``pack`` unpack it when no checkpoints
+run, on a fresh checkout, resumes them (``run`` and ``pack`` unpack it when no checkpoints
 are present).
 """
 
@@ -84,7 +84,7 @@ from experiments.common import (  # noqa: E402
 )
 
 ROOT = Path(__file__).resolve().parents[1] / "results" / "paper"
-PARTIAL = "partial.tgz"  # the partial runs' checkpoints, committed between sessions
+PARTIAL = "partial.tgz"  # the partial runs' checkpoints, committed, so that a fresh checkout resumes them
 FIGURE_2 = ("edocs", "qd_rl", "vanilla_es", "nsr_es", "dvd_es", "cvt_es", "me_es")  # EDO-CS, QD-RL, Vanilla ES first
 CHUNKS_PER_RUN = 30  # checkpoints per run: a stop loses no work, a chunk is short enough to fit a call's end
 START_MARGIN_S = 150.0  # a run is not started with less left: compiling alone takes about a minute
@@ -294,7 +294,7 @@ def unpack(root: Path = ROOT) -> None:
 
 def pack(root: Path = ROOT) -> Path | None:
     """Writes the partial runs' checkpoints to ``partial.tgz`` (committed, so that a later
-    session resumes them); removes it when no run is partial."""
+    ``run`` on a fresh checkout resumes them); removes it when no run is partial."""
     archive = root / PARTIAL
     archive.unlink(missing_ok=True)
     partial = sorted(p.parent for p in (root / "checkpoints").glob("*/*/progress.json"))
