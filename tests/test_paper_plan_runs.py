@@ -7,6 +7,10 @@ the task's facts (behaviour characterization, insertion threshold, descriptor bo
 per-episode scores, ``edocs_jax.envs.task_spec``), so that the record holds the task's own
 metric names. MJX's physics is covered by ``tests/test_envs.py``. Sizes are tiny and σ, η are
 the same on every task, so that tasks of the same settings share compiled programs.
+
+One test per program of the plan (98 for its 108 entries), nearly all of it compiling: 27 min
+50 s one after the other on a 2-core CPU shared with other work (jax 0.10.2, the longest test
+35 s), about half that under CI's ``-n 2``.
 """
 
 from __future__ import annotations
