@@ -10,7 +10,7 @@ the same on every task, so that tasks of the same settings share compiled progra
 
 One test per program of the plan (98 for its 108 entries), nearly all of it compiling: 27 min
 50 s one after the other on a 2-core CPU shared with other work (jax 0.10.2, the longest test
-35 s), about half that under CI's ``-n 2``.
+35 s); CI splits them over its two workers (``-n 2``, not timed).
 """
 
 from __future__ import annotations
