@@ -376,8 +376,8 @@ def so_far(entry: Entry, root: Path = ROOT, plan: tuple[Entry, ...] = PLAN) -> s
     parts = [f"best reward {np.mean(best):.4g} ± {np.std(best):.2g}"]
     for score in ("past_wall", "reached_goal"):
         words = score.replace("_", " ")
-        names = ((f"best_policy_{score}", "best policy"), (score, "best policy"), (f"archive_any_{score}", "any policy"))
-        for name, whose in names:
+        names = (f"best_policy_{score}", score, f"archive_any_{score}")
+        for name, whose in zip(names, ("best policy", "best policy", "any policy")):
             if name in history:
                 rows = history[name][-1]
                 # NaN: a checkpoint older than the best-policy metrics, not yet resumed
