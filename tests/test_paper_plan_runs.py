@@ -10,7 +10,9 @@ the same on every task, so that tasks of the same settings share compiled progra
 
 One test per program of the plan (98 for its 108 entries), nearly all of it compiling: 27 min
 50 s one after the other on a 2-core CPU shared with other work (jax 0.10.2, the longest test
-35 s); CI splits them over its two workers (``-n 2``, not timed).
+35 s). CI's slow step runs the first program of each code path (:func:`shape`: about a quarter
+of them); ``pytest -m plan tests/test_paper_plan_runs.py`` runs the rest, before a GPU call
+that would spend its time on them.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from edocs_jax import envs
+from edocs_jax import Config, envs
 from edocs_jax.envs.point import PointMass
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -65,8 +67,31 @@ class StandIn(PointMass):
 PROGRAMS = paper.programs()
 
 
-@pytest.mark.slow  # CI runs it (.ci/run)
-@pytest.mark.parametrize("group", PROGRAMS, ids=[" + ".join(e.key for e in g) for g in PROGRAMS])
+def shape(group: list[paper.Entry]) -> tuple:
+    """What makes a program a code path of its own: its algorithms, the settings its variant
+    changes (K's value too: K = 7 and 9 do not divide the budget), and the task's behaviour
+    characterization (final state or actions)."""
+    first = group[0]
+    behavior = Config.paper(first.env).behavior if first.env in paper.tasks() else first.env
+    return (tuple(e.algo for e in group), tuple(sorted(k for k, _ in first.variant)),
+            dict(first.variant).get("num_selected"), behavior)
+
+
+def marked(programs: list[list[paper.Entry]]) -> list:
+    """Each program as a test: the first of each :func:`shape` in CI's slow step (``slow``), the
+    others under ``plan`` (``pytest -m plan tests/test_paper_plan_runs.py``, before a GPU call
+    that runs them)."""
+    seen: set[tuple] = set()
+    params = []
+    for group in programs:
+        first_of_its_shape = shape(group) not in seen
+        seen.add(shape(group))
+        mark = pytest.mark.slow if first_of_its_shape else pytest.mark.plan
+        params.append(pytest.param(group, marks=mark, id=" + ".join(e.key for e in group)))
+    return params
+
+
+@pytest.mark.parametrize("group", marked(PROGRAMS))
 def test_every_plan_entry_runs_and_its_record_holds_what_its_report_row_reads(group, tmp_path):
     plan = tuple(group)
     paper.run(3600, seeds=SEEDS, root=tmp_path, plan=plan, overrides=TINY, start_margin_s=0,
