@@ -6,6 +6,7 @@
     python experiments/paper.py run --only antwall/qd_rl antwall/dvd_es --concurrent 2   # two programs at once
     python experiments/paper_report.py                       # tables and figures from the finished runs
     python experiments/paper.py pack                         # partial runs' checkpoints -> partial.tgz (commit it)
+    python experiments/paper.py run --worker 0 --workers 4   # worker 0 of 4 (one a GPU) into the same results
 
 The plan (``PLAN``), in the order it runs, with the six seeds of §4 (2016-2021) vmapped
 in one program per run (:func:`edocs_jax.multi.train_seeds`):
@@ -285,11 +286,32 @@ def readable_checkpoints(root: Path = ROOT) -> Iterator[Path]:
 
 
 def unpack(root: Path = ROOT) -> None:
-    """Restores the committed partial runs (``partial.tgz``) when no checkpoints are here yet."""
+    """Restores the committed partial runs (``partial.tgz``) when no checkpoints are here yet.
+
+    Unpacked beside ``checkpoints/`` and renamed into place, so that workers starting at once
+    (``run``'s ``worker``) never read a half-written file: the first rename wins, the others'
+    copies are dropped."""
     archive = root / PARTIAL
-    if archive.exists() and not (root / "checkpoints").exists():
+    if not archive.exists() or (root / "checkpoints").exists():
+        return
+    with tempfile.TemporaryDirectory(prefix=".unpacking-", dir=root) as folder:
         with tarfile.open(archive) as tar:
-            tar.extractall(root, filter="data")
+            tar.extractall(folder, filter="data")
+        with contextlib.suppress(OSError):  # another worker's copy is in place already
+            os.rename(Path(folder) / "checkpoints", root / "checkpoints")
+
+
+def share(plan: tuple[Entry, ...], worker: int, workers: int) -> tuple[Entry, ...]:
+    """Worker ``worker``'s part of ``plan`` when ``workers`` run it side by side (one a GPU):
+    the programs (:func:`programs`: an entry, or its ``together`` group whole) numbered in the
+    plan's order, every ``workers``-th from number ``worker`` on. Deterministic, disjoint, and
+    together the whole plan; the AntWall row, first in the plan, is spread over the workers
+    first. Their results land in the same folder, which ``status`` and ``paper_report`` read."""
+    if not isinstance(workers, int) or workers < 1:
+        raise ValueError(f"workers = {workers!r} is invalid: the number of workers, >= 1")
+    if not isinstance(worker, int) or not 0 <= worker < workers:
+        raise ValueError(f"worker = {worker!r} is invalid: this worker's number, 0 to {workers - 1}")
+    return tuple(e for i, group in enumerate(programs(plan)) if i % workers == worker for e in group)
 
 
 def pack(root: Path = ROOT) -> Path | None:
@@ -513,8 +535,13 @@ def run(
     concurrent: int = 1,
     fraction: float | None = None,
     make_env: Callable[[str], Any] | None = None,
+    worker: int = 0,
+    workers: int = 1,
 ) -> None:
     """Runs the plan's unfinished entries in order until ``budget_s`` seconds have passed.
+
+    ``worker`` of ``workers``: only this worker's :func:`share` of the plan (one worker a GPU,
+    all of them writing into ``root``).
 
     ``concurrent``: how many entries (or groups) run at once, each from its own thread (its
     own program and checkpoints). A latency-bound program leaves the GPU idle while the host
@@ -527,7 +554,8 @@ def run(
     if concurrent < 1:
         raise ValueError(f"concurrent = {concurrent} is invalid: the number of runs at once, >= 1")
     deadline = time.monotonic() + budget_s
-    queue = [e for e in selected(only, plan) if state_of(e, root)[0] != "done"]
+    mine = share(plan, worker, workers)
+    queue = [e for e in selected(only, plan) if e in mine and state_of(e, root)[0] != "done"]
     lock = threading.Lock()
 
     def next_entries() -> list[Entry] | None:
@@ -762,9 +790,17 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--concurrent", type=int, default=1,
                         help="runs at once, each in its own thread (default 1; for latency-bound one-parent runs)")
     parser.add_argument("--root", type=Path, default=ROOT, help="results folder (default results/paper)")
+    parser.add_argument("--worker", type=int, default=0,
+                        help="with --workers N: this worker's number, 0 to N-1 (one worker a GPU; default 0)")
+    parser.add_argument("--workers", type=int, default=1,
+                        help="workers sharing the plan, each running every N-th program into one --root (default 1)")
     parser.add_argument("--set", nargs="*", default=(), metavar="FIELD=VALUE",
                         help="Config fields over the paper's (smoke runs; use another --root)")
     args = parser.parse_args(argv)
+    try:
+        share(PLAN, args.worker, args.workers)
+    except ValueError as error:
+        parser.error(str(error).replace("workers = ", "--workers ").replace("worker = ", "--worker "))
     only = tuple(args.only)
     overrides = parse_overrides(tuple(args.set))
     if args.command != "status":  # status only reads (it reads partial.tgz where nothing is unpacked)
@@ -774,7 +810,8 @@ def main(argv: list[str] | None = None) -> None:
     elif args.command == "status":
         print(status(args.root, only, overrides=overrides))
     else:
-        run(args.budget_s, only, tuple(args.seeds), args.root, overrides=overrides, concurrent=args.concurrent)
+        run(args.budget_s, only, tuple(args.seeds), args.root, overrides=overrides, concurrent=args.concurrent,
+            worker=args.worker, workers=args.workers)
         print(status(args.root, only, overrides=overrides))
 
 

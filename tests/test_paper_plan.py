@@ -230,3 +230,20 @@ def test_the_report_of_no_finished_run_owes_every_table(tmp_path):
         assert heading in text
     assert "| Performance Ranking | owed |" in text and "owed: antwall/edocs has not finished." in text
     assert "| AntWall | owed | owed | owed | owed |" in text  # Table 9's row: K = 3, 5, 7, 9
+
+
+@pytest.mark.parametrize("workers", [1, 2, 3, 7])
+def test_workers_share_the_plan_whole_disjoint_and_in_its_order_with_groups_kept(workers):
+    shares = [paper.share(paper.PLAN, i, workers) for i in range(workers)]
+    keys = [[e.key for e in part] for part in shares]
+    assert sorted(k for part in keys for k in part) == sorted(e.key for e in paper.PLAN)  # whole, disjoint
+    numbered = {e.key: i for i, group in enumerate(paper.programs()) for e in group}
+    for i, part in enumerate(keys):
+        assert {numbered[k] % workers for k in part} <= {i}  # every workers-th program from number i
+        assert [numbered[k] for k in part] == sorted(numbered[k] for k in part)  # in the plan's order
+    for group in paper.programs():  # a group runs as one program: one worker has it whole
+        assert sum(all(e in part for e in group) for part in shares) == 1
+    with pytest.raises(ValueError, match=r"worker = 2 is invalid: this worker's number, 0 to 1"):
+        paper.share(paper.PLAN, 2, 2)
+    with pytest.raises(ValueError, match="workers = 0 is invalid"):
+        paper.share(paper.PLAN, 0, 0)

@@ -54,6 +54,7 @@ class StandIn(PointMass):
         self.insert_threshold = spec.insert_threshold
         self.descriptor_bounds = spec.descriptor_bounds
         self.eval_metrics = spec.eval_metrics
+        self.qd_grid, self.reward_floor, self.goal_radius = spec.qd_grid, spec.reward_floor, spec.goal_radius
 
     def reward(self, position, previous):
         return position[0] - previous[0]
@@ -108,3 +109,42 @@ def test_every_plan_entry_runs_and_its_record_holds_what_its_report_row_reads(gr
         assert r["variant"] == dict(entry.variant)
         for field, value in entry.variant:
             assert r["config"][field] == value, (entry.key, field)
+
+
+# Worker i of 2 runs its share of a small plan into one folder, with the stand-in tasks.
+WORKER = """
+import sys
+sys.path[:0] = [sys.argv[3], sys.argv[4]]
+from test_paper_plan_runs import FRACTION, SEEDS, TINY, StandIn, SMALL_PLAN
+from experiments import paper
+paper.run(3600, seeds=SEEDS, root=__import__("pathlib").Path(sys.argv[1]), plan=SMALL_PLAN, overrides=TINY,
+          start_margin_s=0, fraction=FRACTION, make_env=StandIn, worker=int(sys.argv[2]), workers=2)
+"""
+SMALL_PLAN = tuple(e for e in paper.PLAN if e.env == "antwall" and e.algo in ("edocs", "qd_rl", "vanilla_es", "nsr_es")
+                   and not e.variant)
+
+
+@pytest.mark.slow  # CI runs it (.ci/run)
+def test_two_workers_fill_one_results_folder_that_status_and_the_report_read(tmp_path):
+    import os
+    import subprocess
+
+    root = Path(__file__).resolve().parents[1]
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    procs = [subprocess.Popen([sys.executable, "-c", WORKER, str(tmp_path), str(i), str(root / "tests"), str(root)],
+                              cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+             for i in (0, 1)]
+    try:
+        outputs = [p.communicate(timeout=900)[0] for p in procs]
+    finally:
+        for p in procs:
+            p.kill()
+            p.wait()
+    assert all(p.returncode == 0 for p in procs), "\n".join(o[-3000:] for o in outputs)
+    # Each worker ran its own programs: 0 and 2 (edocs, the one-parent pair), 1 (qd_rl).
+    assert "antwall/edocs" in outputs[0] and "antwall/qd_rl" not in outputs[0]
+    assert "antwall/qd_rl" in outputs[1] and "antwall/edocs" not in outputs[1]
+    records = paper_report.finished(tmp_path, SMALL_PLAN)
+    assert set(records) == {e.key for e in SMALL_PLAN}
+    shown = paper.status(tmp_path, plan=SMALL_PLAN)
+    assert all(f"{e.key}" in shown for e in SMALL_PLAN) and "missing" not in shown and "partial" not in shown
