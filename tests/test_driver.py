@@ -287,7 +287,7 @@ def test_overwrite_replaces_an_unfinished_runs_checkpoints(tmp_path, monkeypatch
     _, config = cli.parse(argv)
     folder = cli.run_folder(tmp_path, resolve(config, envs.make("point_maze"))) / "checkpoints"
     (folder / "10").mkdir(parents=True)
-    monkeypatch.setattr(checkpoint, "steps", lambda path: [10] if Path(path).is_dir() else [])
+    monkeypatch.setattr(checkpoint, "steps", lambda path: [10] if (Path(path) / "10").is_dir() else [])
     train_module = sys.modules["edocs_jax.train"]  # the package's ``train`` attribute is the function
 
     def train(*args, **kwargs):
@@ -299,7 +299,7 @@ def test_overwrite_replaces_an_unfinished_runs_checkpoints(tmp_path, monkeypatch
     assert "holds the checkpoints of an unfinished run" in capsys.readouterr().err and folder.is_dir()
     with pytest.raises(Called):
         cli.main([*argv, "--overwrite"])
-    assert not folder.exists()
+    assert not (folder / "10").exists()  # the folder itself is made again, empty, for the new run
 
 
 @pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
