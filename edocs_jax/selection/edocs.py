@@ -105,6 +105,9 @@ def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offs
     """Algorithm 1 line 21: offspring into the archive, scaled gains into the bandit."""
     state = insert_archive(ctx, state, offspring)
     gains = bandit_lib.scale_gains(offspring.rewards - selection.parent_rewards, selection.info)
+    # A diverged offspring (non-finite behaviour or parameters, even with a finite reward) is
+    # not archived, and its gain is not counted either (bandit.update skips non-finite gains).
+    gains = jnp.where(common.finite_offspring(offspring), gains, jnp.nan)
     return state.replace(bandit=bandit_lib.update(state.bandit, selection.arms, gains))
 
 
