@@ -21,8 +21,9 @@ class ReferenceArchive:
         self.counter = 0
 
     def insert(self, ident, reward, descriptor):
+        """Returns whether the candidate was archived."""
         if not (np.isfinite(reward) and np.all(np.isfinite(descriptor))):
-            return
+            return False
         if self.entries:
             dists = [np.linalg.norm(np.asarray(e["descriptor"]) - descriptor) for e in self.entries]
             # The oldest of equally near neighbours is compared, as in edocs_jax.archive.
@@ -31,12 +32,14 @@ class ReferenceArchive:
                 if reward > self.entries[nearest]["reward"]:
                     self.entries[nearest] = dict(id=ident, reward=reward, descriptor=descriptor, order=self.counter)
                     self.counter += 1
-                return
+                    return True
+                return False
         if len(self.entries) == self.capacity:
             oldest = min(range(len(self.entries)), key=lambda i: self.entries[i]["order"])
             self.entries.pop(oldest)
         self.entries.append(dict(id=ident, reward=reward, descriptor=descriptor, order=self.counter))
         self.counter += 1
+        return True
 
     def contents(self):
         return sorted((e["id"], e["order"]) for e in self.entries)
@@ -97,18 +100,29 @@ def test_insertion_matches_reference(candidates, capacity, threshold):
 
 @settings(max_examples=25, deadline=None)
 @given(st.lists(candidate, min_size=1, max_size=MAX_CANDIDATES), st.integers(1, 4))
-def test_batched_insert_equals_one_by_one(candidates, capacity):
+def test_a_batch_stores_each_kept_candidates_own_fields_and_reports_its_slot(candidates, capacity):
+    """Against the reference: which candidates are accepted, and every archived slot holding
+    its candidate's params, reward, behaviour and extras together."""
+    reference = ReferenceArchive(capacity, 0.5)
     rewards = np.asarray([c[0] for c in candidates], np.float32)
     descriptors = np.asarray([c[1] for c in candidates], np.float32) * 0.5
-    rewards, descriptors = map(jnp.asarray, padded(rewards, descriptors))
-    params = jnp.arange(MAX_CANDIDATES, dtype=jnp.float32)[:, None] * jnp.ones((1, 2))
-    extras = jnp.stack([rewards * 2.0], -1)
-    batched, _ = insert_many(archive_lib.init(capacity, 2, 2, 1), params, rewards, descriptors, extras, 0.5)
-    single = archive_lib.init(capacity, 2, 2, 1)
-    for i in range(MAX_CANDIDATES):
-        single, _ = insert_one(single, params[i], rewards[i], descriptors[i], extras[i], 0.5)
-    for a, b in zip(jax.tree.leaves(batched), jax.tree.leaves(single)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    accepted = [reference.insert(i, rewards[i], descriptors[i]) for i in range(len(candidates))]
+    rewards, descriptors = padded(rewards, descriptors)
+    params = np.arange(MAX_CANDIDATES, dtype=np.float32)[:, None] * np.ones((1, 2), np.float32)
+    extras = np.stack([rewards * 2.0], -1)
+    archive, slots = insert_many(archive_lib.init(capacity, 2, 2, 1), jnp.asarray(params), jnp.asarray(rewards),
+                                 jnp.asarray(descriptors), jnp.asarray(extras), 0.5)
+    slots = np.asarray(slots)
+    assert (slots[: len(candidates)] >= 0).tolist() == accepted
+    assert np.all(slots[len(candidates):] == -1)  # the NaN padding
+    assert contents(archive) == reference.contents()
+    for slot in np.flatnonzero(np.asarray(archive.valid)):
+        ident = int(archive.params[slot, 0])
+        np.testing.assert_array_equal(archive.params[slot], params[ident])
+        assert float(archive.rewards[slot]) == rewards[ident]
+        np.testing.assert_array_equal(archive.descriptors[slot], descriptors[ident])
+        np.testing.assert_array_equal(archive.extras[slot], extras[ident])
+        assert slots[ident] == slot  # the slot it was reported to take, and still holds
 
 
 def test_nonfinite_parameters_never_enter():

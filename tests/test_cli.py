@@ -38,7 +38,7 @@ def test_help_lists_the_valid_names_in_plain_text(capsys):
         cli.main(["--help"])
     text = capsys.readouterr().out
     assert "usage: python -m edocs_jax" in text
-    assert "--env {" + ",".join(envs.names())[:40] in text.replace("\n", "")
+    assert "--env {ant,ant_bwd,ant_fwd,ant_fwdbwd,antwall,four_peaks" in text.replace("\n", "")
     assert "--algo {cvt_es,dvd_es,edo_dos_det" in text
     assert "--clustering {kmeans,ward,spectral,birch}" in text
     assert "--behavior {None,final_state,action}" in text

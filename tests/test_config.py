@@ -94,13 +94,35 @@ def test_a_budget_that_is_not_whole_iterations_is_refused():
         Config(budget_per="episode")
 
 
-def test_config_knows_every_registered_algorithm_and_no_other():
-    from edocs_jax.config import ALGORITHM_ABLATIONS
+# The algorithms of the paper's Table 1 and Appendix A.2, and the ablations each honours
+# (Table 5's fixed λ where a λ is drawn, Figure 5's clusterings for EDO-CS), as the paper names them.
+PAPER_ALGORITHMS = {
+    "edocs": {"fixed_lambda", "clustering"},
+    "vanilla_es": set(),
+    "nsr_es": set(),
+    "cvt_es": set(),
+    "me_es": set(),
+    "dvd_es": {"fixed_lambda"},
+    "qd_rl": set(),
+    "edo_dos_pair": {"fixed_lambda"},
+    "edo_dos_det": {"fixed_lambda"},
+}
 
-    assert set(ALGORITHM_ABLATIONS) == set(edocs_jax.ALGORITHMS)
-    assert edocs_jax.ALGORITHMS["edocs"].ablations == ("fixed_lambda", "clustering")
+
+def test_config_accepts_the_papers_algorithms_with_their_ablations_and_nothing_else():
+    assert sorted(edocs_jax.ALGORITHMS) == sorted(PAPER_ALGORITHMS)
+    for name, ablations in PAPER_ALGORITHMS.items():
+        assert Config(algo=name).algo == name
+        for field, value in (("fixed_lambda", 0.5), ("clustering", "ward")):
+            if field in ablations:
+                assert getattr(Config(algo=name, **{field: value}), field) == value
+            else:
+                with pytest.raises(ValueError, match=f"Config.{field}.*does not use it"):
+                    Config(algo=name, **{field: value})
     with pytest.raises(ValueError, match="Config.clustering.*it applies to edocs$"):
         Config(algo="dvd_es", clustering="ward")
+    with pytest.raises(ValueError, match="algo.*must be one of cvt_es, dvd_es"):
+        Config(algo="edo_cs")
 
 
 def test_paper_refuses_unknown_fields_and_a_behavior_without_its_threshold():
@@ -113,10 +135,14 @@ def test_paper_refuses_unknown_fields_and_a_behavior_without_its_threshold():
 
 def test_the_registry_is_built_from_the_config_names_and_names_any_disagreement():
     from edocs_jax.config import ALGORITHM_ABLATIONS
-    from edocs_jax.selection import IMPLEMENTATIONS, registry
+    from edocs_jax.selection import IMPLEMENTATIONS, dvd_es, edocs, registry, vanilla_es
 
-    assert list(edocs_jax.ALGORITHMS) == list(ALGORITHM_ABLATIONS)  # the one list, in its order
-    assert all(edocs_jax.ALGORITHMS[name].name == name for name in ALGORITHM_ABLATIONS)
+    # Built in the order of the names given, each name to its own module's implementation.
+    names = ("vanilla_es", *(n for n in ALGORITHM_ABLATIONS if n not in ("vanilla_es", "edocs")), "edocs")
+    built = registry(names, IMPLEMENTATIONS)
+    assert list(built) == list(names)
+    assert built["edocs"].select is edocs.select and built["dvd_es"].select is dvd_es.select
+    assert built["vanilla_es"].update is vanilla_es.update
     with pytest.raises(ValueError, match=r"implementation: \[.new_algo.\]; implemented but not listed: none"):
         registry((*ALGORITHM_ABLATIONS, "new_algo"), IMPLEMENTATIONS)
     with pytest.raises(ValueError, match=r"without an implementation: none; implemented but not listed: \['edocs'\]"):

@@ -23,8 +23,8 @@ import pytest
 from edocs_jax import Config, envs
 from edocs_jax.envs.base import BEHAVIORS
 from edocs_jax.policy import ObsStats, make_policy
-from edocs_jax.presets import PAPER_TASKS, paper_settings, tasks
-from edocs_jax.rollout import action_descriptors, run_episodes
+from edocs_jax.presets import PAPER_TASKS, tasks
+from edocs_jax.rollout import run_episodes
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -295,7 +295,10 @@ def test_action_descriptor_is_deterministic_for_a_fixed_policy(name):
     # The same policy has the same behaviour whatever its episodes did...
     np.testing.assert_array_equal(first.descriptors, second.descriptors)
     np.testing.assert_array_equal(first.descriptors[:2], first.descriptors[2:])
-    np.testing.assert_allclose(first.descriptors, action_descriptors(policy, params, stats, states), atol=1e-6)
+    # §4.3: the policy's actions on the S states, state after state, one policy at a time.
+    for row, flat in zip(first.descriptors, params):
+        actions = [np.asarray(policy.act(flat, state, stats)) for state in states]
+        np.testing.assert_allclose(row, np.concatenate(actions), atol=1e-6)
     # ...and different policies behave differently.
     assert np.linalg.norm(first.descriptors[0] - first.descriptors[1]) > 0.1
     assert np.all(np.isfinite(first.returns)) and not first.nonfinite.any()
@@ -319,7 +322,6 @@ def test_paper_presets():
     assert set(PAPER_TASKS) == set(expected) and set(PAPER_ENVS) == set(tasks())
     for name, (l, t_prime, sigma, eta) in expected.items():
         config = Config.paper(name)
-        assert config == Config(**paper_settings(name))
         assert (config.archive_size, config.generations_per_iteration, config.sigma, config.learning_rate) == (
             l,
             t_prime,

@@ -75,8 +75,14 @@ def test_single_valid_point():
     assert np.all(np.isfinite(np.asarray(centroids)))  # the empty cluster's centroid too
 
 
-def test_jit_compatible_and_deterministic():
-    points = jax.random.normal(jax.random.key(3), (50, 2))
-    run = jax.jit(lambda key: kmeans(key, points, 4))
-    a, b = run(jax.random.key(7)), run(jax.random.key(7))
-    np.testing.assert_array_equal(np.asarray(a[1]), np.asarray(b[1]))
+def test_jitted_kmeans_ends_at_a_fixed_point_of_lloyds_steps():
+    """Compiled: each label is its point's nearest centroid, and each non-empty cluster's
+    centroid is the mean of its members (NumPy)."""
+    points = np.asarray(jax.random.normal(jax.random.key(3), (50, 2)))
+    centroids, labels = jax.jit(lambda key: kmeans(key, jnp.asarray(points), 4, num_steps=100))(jax.random.key(7))
+    centroids, labels = np.asarray(centroids), np.asarray(labels)
+    d2 = ((points[:, None, :] - centroids[None]) ** 2).sum(-1)
+    np.testing.assert_array_equal(labels, d2.argmin(1))
+    assert len(np.unique(labels)) == 4
+    for cluster in np.unique(labels):
+        np.testing.assert_allclose(centroids[cluster], points[labels == cluster].mean(0), atol=1e-5)

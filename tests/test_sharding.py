@@ -76,9 +76,22 @@ def test_the_environment_asks_for_several_hosts():
 
 
 def test_devices_may_change_on_resume():
-    from edocs_jax.checkpoint import RESUMABLE_FIELDS
+    """A checkpoint's signature agrees with the same run on four devices, and names a field
+    that changes the computation (sigma)."""
+    import dataclasses
 
-    assert "devices" in RESUMABLE_FIELDS
+    from edocs_jax import Config
+    from edocs_jax.checkpoint import differences, run_signature
+    from edocs_jax.train import build
+
+    ctx, _ = build(Config(quiet=True))
+    saved = run_signature(ctx)
+
+    def now(**fields):
+        return run_signature(dataclasses.replace(ctx, config=ctx.config.replace(**fields)))
+
+    assert differences(saved, now(devices=4)) == []
+    assert differences(saved, now(devices=4, sigma=0.5)) == ["Config.sigma: 0.05 in the checkpoint, 0.5 now"]
 
 
 # -- in a subprocess with four host devices ---------------------------------------------------

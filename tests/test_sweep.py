@@ -154,14 +154,15 @@ def unboxed(text: str) -> str:
 def test_help_is_plain_words_naming_the_valid_names(capsys):
     import tyro
 
-    from edocs_jax import envs
 
     with pytest.raises(SystemExit):
         tyro.cli(sweep.Sweep, args=["--help"])
     text = unboxed(capsys.readouterr().out)
     assert "`" not in text and ":data:" not in text and ":func:" not in text
-    assert "Algorithm names, any of: " + ", ".join(sorted(ALGORITHMS)) + "." in text
-    assert "Environment names, any of: " + ", ".join(envs.names()) + "." in text
+    assert ("Algorithm names, any of: cvt_es, dvd_es, edo_dos_det, edo_dos_pair, edocs, me_es, nsr_es, qd_rl, "
+            "vanilla_es.") in text
+    assert ("Environment names, any of: ant, ant_bwd, ant_fwd, ant_fwdbwd, antwall, four_peaks, halfcheetah_bwd, "
+            "halfcheetah_fwd, halfcheetah_fwdbwd, hopper, humanoid, point_maze, walker2d.") in text
 
 
 @pytest.mark.parametrize("flag, value, message", [

@@ -52,11 +52,10 @@ def test_train_returns_the_documented_result():
     assert m["archive_any_past_wall"][-1] == extras[:, 2].max()
     for i, name in enumerate(names):
         assert m[f"best_policy_{name}"][-1] == pytest.approx(extras[best, i]), name
-    # Episodes and nominal steps are fixed by the config; live steps are at most the nominal.
-    per_iteration = config.num_selected * (config.generations_per_iteration * 2 * config.num_pairs + 1)
-    np.testing.assert_array_equal(m["episodes"], config.archive_size + per_iteration * np.arange(1, iterations + 1))
-    np.testing.assert_array_equal(m["nominal_env_steps"], m["episodes"] * config.episode_length)
-    assert np.all(m["env_steps"] <= m["nominal_env_steps"])
+    # No point-maze episode ends early, so the live steps the rollouts counted are whole
+    # episodes: the episodes reported are those counted, and the nominal steps equal the live ones.
+    np.testing.assert_array_equal(m["episodes"] * config.episode_length, m["env_steps"])
+    np.testing.assert_array_equal(m["nominal_env_steps"], m["env_steps"])
 
 
 class EndsAtStep:
@@ -87,13 +86,15 @@ def test_env_steps_are_the_live_steps_actually_run():
     config = Config(algo="edocs", env="four_peaks", num_selected=2, generations_per_iteration=2,
                     num_generations=12, num_pairs=3, eval_episodes=2, archive_size=4, novelty_k=2,
                     episode_length=length, hidden_sizes=(4,), log_every=3, quiet=True)
-    result = edocs_jax.train(config, env=EndsAtStep(stop))
-    warm_up = 4 * 2  # l policies × e episodes
-    per_iteration = 2 * 2 * (2 * 3) + 2 * 2  # K·T'·2n perturbations + K·e evaluations
-    episodes = warm_up + per_iteration * np.arange(1, 4)  # after iterations 1, 2, 3
-    np.testing.assert_array_equal(result.metrics["env_steps"], episodes * stop)
-    np.testing.assert_array_equal(result.metrics["episodes"], episodes)
-    np.testing.assert_array_equal(result.metrics["nominal_env_steps"], episodes * length)
+    env = EndsAtStep(stop)
+    result = edocs_jax.train(config, env=env)
+    m = result.metrics
+    # Every episode runs 7 live steps, so the live steps count the episodes run: 8 in the
+    # warm-up (l = 4 policies, e = 2 each), then 28 an iteration (2·2·6 + 2·2).
+    counted = m["env_steps"] / stop
+    np.testing.assert_array_equal(counted, [36, 64, 92])
+    np.testing.assert_array_equal(m["episodes"], counted)
+    np.testing.assert_array_equal(m["nominal_env_steps"], counted * length)
 
 
 def test_iterations_not_a_multiple_of_the_chunk_are_run_exactly():
@@ -103,14 +104,16 @@ def test_iterations_not_a_multiple_of_the_chunk_are_run_exactly():
     np.testing.assert_array_equal(result.metrics["iteration"], np.arange(1, 8))
 
 
-def test_same_seed_same_archive_different_seed_differs():
-    a = edocs_jax.train(Config(**TINY, seed=3))
-    b = edocs_jax.train(Config(**TINY, seed=3))
-    c = edocs_jax.train(Config(**TINY, seed=4))
-    for x, y in zip(jax.tree.leaves(a.archive), jax.tree.leaves(b.archive)):
-        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-    np.testing.assert_array_equal(a.metrics["best_reward"], b.metrics["best_reward"])
-    assert not np.array_equal(np.asarray(a.archive.params), np.asarray(c.archive.params))
+def test_a_seeds_iterations_do_not_depend_on_the_chunking_or_the_run_length():
+    """Seed 3's first four iterations, run in chunks of 2 (a run of 4 iterations) and in
+    chunks of 3 (a run of 7), are the same bit for bit; seed 4's differ."""
+    four = edocs_jax.train(Config(**TINY, seed=3))
+    seven = edocs_jax.train(Config(**{**TINY, "num_generations": 105, "log_every": 3}, seed=3))
+    other = edocs_jax.train(Config(**TINY, seed=4))
+    for key in ("best_reward", "mean_reward", "offspring_rewards", "selected", "lambdas", "env_steps"):
+        np.testing.assert_array_equal(four.metrics[key], seven.metrics[key][:4], err_msg=key)
+    assert not np.array_equal(four.metrics["offspring_rewards"], other.metrics["offspring_rewards"])
+    assert not np.array_equal(np.asarray(four.archive.params), np.asarray(other.archive.params))
 
 
 def test_vanilla_es_reproduces_one_policy_for_k_times_the_iterations():

@@ -29,12 +29,16 @@ def test_no_cuda_device_is_a_clear_error_naming_the_alternative(monkeypatch):
         envs.make("hopper", backend="mjx_warp")
 
 
-def test_config_names_the_valid_backends_and_the_point_tasks_take_none():
+def test_config_names_the_valid_backends_and_the_point_tasks_take_none(monkeypatch):
     with pytest.raises(ValueError, match="Config.backend = 'physx'.*mjx_warp"):
         Config(backend="physx")
     with pytest.raises(ValueError, match="Config.backend = 'mjx' is invalid for 'point_maze'"):
         edocs_jax.train(Config(backend="mjx", quiet=True))
-    assert envs.default_backend() == "mjx"
+    # A physics task with no backend named is built on MJX-JAX (README, BENCHMARKS.md).
+    seen = {}
+    monkeypatch.setattr(envs, "make", lambda name, **options: seen.update(name=name, **options))
+    make_env(Config.paper("antwall"))
+    assert seen["name"] == "antwall" and seen["backend"] == "mjx"
     assert "point_maze" not in envs.PHYSICS_TASKS and {"antwall", "humanoid", "ant_bwd"} <= envs.PHYSICS_TASKS
 
 
