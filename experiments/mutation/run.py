@@ -58,6 +58,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=27, help="seed of the sample")
     parser.add_argument("--output", type=Path, default=ROOT / "results" / "mutation" / "summary.json")
     parser.add_argument("--keep", type=Path, default=None, help="folder to keep the copy and sessions in")
+    parser.add_argument("--summarize", action="store_true",
+                        help="only write the summary of the sessions in --keep (a run stopped part way)")
     args = parser.parse_args(argv)
     config = tomllib.loads(CONFIG.read_text())
     base, modules = config["cosmic-ray"], config["modules"]
@@ -88,11 +90,21 @@ def main(argv: list[str] | None = None) -> None:
                     work_db.set_result(item.job_id, WorkResult(worker_outcome=WorkerOutcome.SKIPPED))
     seconds = {}
     for module, (cfg, db) in sessions.items():
+        if args.summarize:
+            break
         start = time.time()
         subprocess.run([COSMIC_RAY, "exec", str(cfg), str(db)], cwd=copy, check=True,
                        env={**os.environ, "PYTHONPATH": str(copy), "JAX_PLATFORMS": "cpu"})
         seconds[module] = time.time() - start
     write_summary(args, sessions, chosen, len(jobs), seconds)
+
+
+def session_seconds(sessions) -> dict[str, float]:
+    """For a summary of sessions run earlier (cosmic-ray keeps no timings): all of them as one,
+    from the first config's writing to the last result's."""
+    start = min(cfg.stat().st_mtime for cfg, _ in sessions.values())
+    end = max(db.stat().st_mtime for _, db in sessions.values())
+    return {"all modules": end - start}
 
 
 def write_summary(args, sessions, chosen, total, seconds) -> None:
@@ -116,13 +128,15 @@ def write_summary(args, sessions, chosen, total, seconds) -> None:
                     counts["timeout" if result.output == "timeout" else "killed"] += 1
                 else:
                     counts["incompetent"] += 1
-        per_module[module] = dict(mutants=ran, seconds=round(seconds.get(module, 0.0)))
+        per_module[module] = dict(mutants=ran, seconds=round(seconds[module]) if module in seconds else None)
     mutants = sum(counts.values())
+    if not seconds:  # --summarize: the time the sessions recorded, from each mutant's start and end
+        seconds = session_seconds(sessions)
     summary = dict(
         tool="cosmic-ray", version=version("cosmic-ray"),
         date=datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         modules=list(sessions), all_mutants=total,
-        sample=dict(n=len(chosen), seed=args.seed) if args.sample else None,
+        sample=dict(n=len(chosen), seed=args.seed, run=mutants) if args.sample else None,
         mutants=mutants, **counts, equivalent=[],
         seconds=round(sum(seconds.values())), seconds_per_mutant=round(sum(seconds.values()) / max(mutants, 1), 1),
         per_module=per_module, survivors=survivors,
