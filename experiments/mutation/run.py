@@ -14,6 +14,7 @@ is copied along, so programs a mutant leaves unchanged load instead of compiling
 from __future__ import annotations
 
 import argparse
+import ast
 import datetime
 import json
 import os
@@ -33,6 +34,36 @@ from cosmic_ray.work_item import TestOutcome, WorkerOutcome, WorkResult
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = Path(__file__).with_name("cosmic-ray.toml")
 COSMIC_RAY = str(Path(sys.executable).with_name("cosmic-ray"))  # beside the venv's python
+
+
+ANNOTATION = "equivalent: inside an annotation, which `from __future__ import annotations` leaves unevaluated"
+
+
+def annotation_spans(path: Path) -> list[tuple[tuple[int, int], tuple[int, int]]]:
+    """(start, end) (line, column) of every annotation in a module that postpones their
+    evaluation (PEP 563); none for a module that does not."""
+    tree = ast.parse(path.read_text())
+    postponed = any(isinstance(node, ast.ImportFrom) and node.module == "__future__"
+                    and any(alias.name == "annotations" for alias in node.names) for node in tree.body)
+    if not postponed:
+        return []
+    found = []
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)) and node.returns is not None:
+            found.append(node.returns)
+        elif isinstance(node, ast.arg) and node.annotation is not None:
+            found.append(node.annotation)
+        elif isinstance(node, ast.AnnAssign):
+            found.append(node.annotation)
+    return [((a.lineno, a.col_offset), (a.end_lineno, a.end_col_offset)) for a in found]
+
+
+def in_annotation(mutation, root: Path, cache: dict) -> bool:
+    path = root / mutation.module_path
+    if path not in cache:
+        cache[path] = annotation_spans(path)
+    start = tuple(mutation.start_pos)
+    return any(low <= start < high for low, high in cache[path])
 
 
 def session_config(base: dict, module: str, tests: list[str], python: str) -> str:
@@ -82,12 +113,17 @@ def main(argv: list[str] | None = None) -> None:
         with use_db(str(db), WorkDB.Mode.open) as work_db:
             jobs += [(module, item.job_id) for item in work_db.work_items]
     chosen = set(random.Random(args.seed).sample(jobs, args.sample)) if args.sample else set(jobs)
+    spans: dict = {}
     for module, (_, db) in sessions.items():
         with use_db(str(db), WorkDB.Mode.open) as work_db:
             done = {job for job, _ in work_db.results}
             for item in work_db.work_items:
-                if (module, item.job_id) not in chosen and item.job_id not in done:
+                if item.job_id in done:
+                    continue
+                if (module, item.job_id) not in chosen:
                     work_db.set_result(item.job_id, WorkResult(worker_outcome=WorkerOutcome.SKIPPED))
+                elif in_annotation(item.mutations[0], copy, spans):  # equivalent: not run
+                    work_db.set_result(item.job_id, WorkResult(worker_outcome=WorkerOutcome.SKIPPED, output=ANNOTATION))
     seconds = {}
     for module, (cfg, db) in sessions.items():
         if args.summarize:
@@ -96,7 +132,7 @@ def main(argv: list[str] | None = None) -> None:
         subprocess.run([COSMIC_RAY, "exec", str(cfg), str(db)], cwd=copy, check=True,
                        env={**os.environ, "PYTHONPATH": str(copy), "JAX_PLATFORMS": "cpu"})
         seconds[module] = time.time() - start
-    write_summary(args, sessions, chosen, len(jobs), seconds)
+    write_summary(args, sessions, chosen, len(jobs), seconds, copy)
 
 
 def session_seconds(sessions) -> dict[str, float]:
@@ -107,38 +143,45 @@ def session_seconds(sessions) -> dict[str, float]:
     return {"all modules": end - start}
 
 
-def write_summary(args, sessions, chosen, total, seconds) -> None:
-    counts = dict(killed=0, survived=0, timeout=0, incompetent=0)
-    survivors, per_module = [], {}
+def write_summary(args, sessions, chosen, total, seconds, copy: Path) -> None:
+    counts = dict(killed=0, survived=0, timeout=0, equivalent=0, incompetent=0)
+    survivors, equivalent, per_module, spans = [], [], {}, {}
     for module, (_, db) in sessions.items():
         with use_db(str(db), WorkDB.Mode.open) as work_db:
             items = {item.job_id: item for item in work_db.work_items}
             ran = 0
             for job, result in work_db.results:
-                if (module, job) not in chosen or result.worker_outcome == WorkerOutcome.SKIPPED:
+                if (module, job) not in chosen:
+                    continue
+                mutation = items[job].mutations[0]
+                where = dict(job=job, module=str(mutation.module_path), line=mutation.start_pos[0],
+                             operator=mutation.operator_name, occurrence=mutation.occurrence)
+                if in_annotation(mutation, copy, spans):
+                    counts["equivalent"] += 1
+                    equivalent.append({**where, "why": ANNOTATION, "diff": result.diff})
+                    continue
+                if result.worker_outcome == WorkerOutcome.SKIPPED:
                     continue
                 ran += 1
                 if result.test_outcome == TestOutcome.SURVIVED:
                     counts["survived"] += 1
-                    mutation = items[job].mutations[0]
-                    survivors.append(dict(job=job, module=str(mutation.module_path), line=mutation.start_pos[0],
-                                          operator=mutation.operator_name, occurrence=mutation.occurrence,
-                                          diff=result.diff))
+                    survivors.append({**where, "diff": result.diff})
                 elif result.test_outcome == TestOutcome.KILLED:
                     counts["timeout" if result.output == "timeout" else "killed"] += 1
                 else:
                     counts["incompetent"] += 1
         per_module[module] = dict(mutants=ran, seconds=round(seconds[module]) if module in seconds else None)
     mutants = sum(counts.values())
+    run_count = mutants - counts["equivalent"]
     if not seconds:  # --summarize: the time the sessions recorded, from each mutant's start and end
         seconds = session_seconds(sessions)
     summary = dict(
         tool="cosmic-ray", version=version("cosmic-ray"),
         date=datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         modules=list(sessions), all_mutants=total,
-        sample=dict(n=len(chosen), seed=args.seed, run=mutants) if args.sample else None,
-        mutants=mutants, **counts, equivalent=[],
-        seconds=round(sum(seconds.values())), seconds_per_mutant=round(sum(seconds.values()) / max(mutants, 1), 1),
+        sample=dict(n=len(chosen), seed=args.seed, run=run_count) if args.sample else None,
+        mutants=mutants, **counts, equivalent_mutants=equivalent,
+        seconds=round(sum(seconds.values())), seconds_per_mutant=round(sum(seconds.values()) / max(run_count, 1), 1),
         per_module=per_module, survivors=survivors,
     )
     args.output.parent.mkdir(parents=True, exist_ok=True)
