@@ -193,14 +193,17 @@ def _probed(case_id: str):
             extras=jnp.zeros((n, state.archive.extras.shape[1])),
         )
         nan = jnp.full((n,), jnp.nan)
-        diverged = {
-            "reward": children.replace(rewards=nan),
-            "descriptor": children.replace(descriptors=children.descriptors.at[:, 0].set(jnp.nan)),
-            "params": children.replace(params=children.params.at[:, -1].set(jnp.inf)),
-        }
-        after = algorithm.update(ctx, state, selection, children)
-        after_diverged = {why: algorithm.update(ctx, state, selection, bad) for why, bad in diverged.items()}
-        return selection, diversity, children, after, after_diverged
+        variants = [
+            children,
+            children.replace(rewards=nan),
+            children.replace(descriptors=children.descriptors.at[:, 0].set(jnp.nan)),
+            children.replace(params=children.params.at[:, -1].set(jnp.inf)),
+        ]
+        # One update traced, vmapped over the four batches of offspring (compiles once).
+        afters = jax.vmap(lambda c: algorithm.update(ctx, state, selection, c))(
+            jax.tree.map(lambda *x: jnp.stack(x), *variants))
+        after, *diverged = (jax.tree.map(lambda x, i=i: x[i], afters) for i in range(len(variants)))
+        return selection, diversity, children, after, dict(zip(("reward", "descriptor", "params"), diverged))
 
     outputs = jax.device_get(program(state, jax.random.key(11)))
     return config, ctx, result, jax.device_get(state), np.asarray(descriptors), outputs
