@@ -379,15 +379,17 @@ def test_over_a_whole_run_no_log_or_archive_wraps_or_loses_an_entry(case):
     config, ctx, result, _, _, _ = probed(case)
     declared = CONTRACT[case[0]]
     state, metrics = jax.device_get(result.state), result.metrics
-    iterations = len(metrics["iteration"])
-    assert iterations == ctx.num_iterations and int(state.iteration) == iterations
+    iterations, parents = metrics["selected"].shape
+    # The sample-fair budget (paper §4): T ES generations in all, T' per parent an iteration.
+    assert iterations * parents * config.generations_per_iteration == TINY["num_generations"]
+    assert iterations == ctx.num_iterations == int(state.iteration) == len(metrics["iteration"])
     assert np.all(np.isfinite(metrics["offspring_rewards"]))  # so every offspring is logged
     archive = state.archive
     valid = np.asarray(archive.valid)
     orders = np.asarray(archive.order)[valid]
     assert len(set(orders.tolist())) == valid.sum() and np.all(orders < int(archive.next_order))
     selected = metrics["selected"]
-    assert selected.shape == (iterations, ctx.num_parents)
+    assert parents == ctx.num_parents == (1 if case[0] in ("vanilla_es", "nsr_es") else config.num_selected)
     bound = config.archive_size if declared.parents == "archive" else config.num_selected
     assert np.all((0 <= selected) & (selected < bound))
     if declared.log_rows is not None:
