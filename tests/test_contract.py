@@ -76,9 +76,15 @@ REFERENCES = {"archive", "novelty_log", "population"}
 LAMBDA_RULES = {"ucb", "thompson", "alternating", "halves"}
 
 
+def undeclared(names) -> list[str]:
+    """The algorithm names that ``CONTRACT`` has no declaration for."""
+    return [name for name in names if name not in CONTRACT]
+
+
 def test_every_registered_algorithm_declares_its_contract():
-    missing = [name for name in ALGORITHMS if name not in CONTRACT]
+    missing = undeclared(ALGORITHMS)
     assert not missing, f"registered without a declaration in tests/test_contract.py's CONTRACT: {missing}"
+    assert undeclared([*ALGORITHMS, "new_algo"]) == ["new_algo"]  # what a new algorithm would meet
     assert set(CONTRACT) == set(ALGORITHMS), f"declared but not registered: {set(CONTRACT) - set(ALGORITHMS)}"
     for name, declared in CONTRACT.items():
         assert declared.parents in ("archive", "population"), name
