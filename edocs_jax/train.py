@@ -522,10 +522,14 @@ class CompileSignals:
             except concurrent.futures.TimeoutError:
                 continue
 
-    def __exit__(self, *exc: Any) -> None:
+    def close(self) -> None:
+        """Gives the signals back to the handlers there were (again: nothing)."""
         for signum, handler in self.previous.items():
             signal.signal(signum, signal.SIG_DFL if handler is None else handler)  # None: set outside Python
         self.previous = {}
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
 
 
 @dataclasses.dataclass
@@ -606,11 +610,34 @@ def drive(
     """
     check_resume(config, resume)
     started = time.perf_counter()
+    # From here to the loop (building, tracing, compiling) a signal stops the run; the loop's
+    # own block (StopSignals) then lets a chunk end first.
+    interrupts = CompileSignals().__enter__()
+    try:
+        return _drive(config, env, resume, seeds, on_chunk, progress, arms, algos, started, interrupts)
+    finally:
+        interrupts.close()
+
+
+def _drive(
+    config: Config,
+    env: Any,
+    resume: bool | Literal["auto"],
+    seeds: tuple[int, ...] | None,
+    on_chunk: Callable[[int, LoopState], bool | None] | None,
+    progress: Callable[[dict], None] | None,
+    arms: Sequence[Sequence[float]] | None,
+    algos: Sequence[str] | None,
+    started: float,
+    interrupts: CompileSignals,
+) -> Driven:
+    """:func:`drive`'s body, with its signals block ``interrupts`` open until the loop starts."""
     seeds_axis = seeds is not None
     if seeds_axis:
         iterations = selection.num_iterations(selection.get(config.algo), config)
         config = config.replace(seed=seeds[0], log_every=chunk_length(iterations, config.log_every))
     ctx, algorithm = build(config, env, num_seeds=len(seeds) if seeds_axis else 1)
+    interrupts.check()
     config, total = ctx.config, ctx.num_iterations
     timings: dict[str, float] = {"build_s": time.perf_counter() - started}
     if seeds_axis:
@@ -646,13 +673,14 @@ def drive(
         if store is not None:
             signature = seeds_signature(ctx, seeds, arms, algos) if seeds_axis else checkpoint_lib.run_signature(ctx)
         abstract_state = lambda: jax.eval_shape(warm_fn, keys)  # noqa: E731
-        with CompileNotice(enabled=not config.quiet), CompileSignals() as interrupts:
+        with CompileNotice(enabled=not config.quiet):
             restored = restore_run(store, signature, resume, keys, abstract_state, chunk_fn, timings, seeds_axis)
             interrupts.check()
             state, history, compiling = start_run(ctx, warm_fn, chunk_fn, keys, restored, timings)
             done = last_saved = iterations_done(state, seeds_axis)
             chunk = interrupts.wait(compiling)
             interrupts.check()
+            interrupts.close()
         timings["to_compiled_loop_s"] = time.perf_counter() - started
         # The JSONL stream opens once the loop is ready to run: a run stopped while it
         # compiles leaves no empty metrics file behind.
