@@ -440,6 +440,7 @@ def run_one(
     check_devices(resolved)
     print(budget_line(resolved), flush=True)
     try:
+        raise_if_signalled()
         result = train(config, env, resume=resume)
     except CheckpointError as error:
         raise UsageError(str(error)) from None
@@ -475,11 +476,19 @@ def check_results_dir(results_dir: Path) -> None:
     check_folder("--results-dir", results_dir)
 
 
-def check_folder(flag: str, folder: Path) -> None:
-    """``folder`` (given as ``flag``) is a folder this process can write into, made if missing."""
+def check_folder(flag: str, folder: Path, make: bool = True) -> None:
+    """``folder`` (given as ``flag``) is a folder this process can write into, made if missing
+    (with ``make`` False: left unmade, its nearest existing parent checked instead)."""
     folder = Path(folder)
     if folder.exists() and not folder.is_dir():
         raise UsageError(f"{flag} {folder}: is a file, not a folder; name a folder (made if missing).")
+    if not make:
+        parent = next(p for p in (folder.absolute(), *folder.absolute().parents) if p.exists())
+        if not parent.is_dir():
+            raise UsageError(f"{flag} {folder}: cannot make the folder (Not a directory: {parent}); name a folder.")
+        if not os.access(parent, os.W_OK | os.X_OK):
+            raise UsageError(f"{flag} {folder}: this user cannot write into {parent}; name a writable folder.")
+        return
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as error:
@@ -493,7 +502,7 @@ def check_output_folders(config: Config) -> None:
     """The folders a run writes into, besides its results folder, can be written: said before
     anything compiles rather than as an OSError from the loop's first save."""
     if config.checkpoint_dir is not None:
-        check_folder("--checkpoint-dir", Path(config.checkpoint_dir))
+        check_folder("--checkpoint-dir", Path(config.checkpoint_dir), make=False)  # an empty one is not left behind
     if config.tensorboard_dir is not None:
         check_folder("--tensorboard-dir", Path(config.tensorboard_dir))
     if config.metrics_path is not None:
@@ -588,25 +597,41 @@ def run(argv: list[str] | None = None) -> Path:
         print(f"Stopped by {signal.Signals(signum).name}.", file=sys.stderr, flush=True)
         raise SystemExit(128 + signum) from None
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for signum, handler in (previous or {}).items():
+            signal.signal(signum, handler)
+
+
+# The signals this process got (interrupt's note): a raise that landed in a garbage-collection
+# callback (XLA has one) was dropped by Python, and raise_if_signalled raises it again.
+SIGNALLED: list[int] = []
 
 
 def terminate_as_interrupt() -> Any:
-    """Makes SIGTERM raise :class:`~edocs_jax.train.RunInterrupted`, as Ctrl-C raises
-    KeyboardInterrupt; the handler it replaces (None off the main thread, where it cannot)."""
+    """Makes SIGTERM, and Ctrl-C (SIGINT), raise :class:`~edocs_jax.train.RunInterrupted`
+    and note the signal in :data:`SIGNALLED`; the handlers it replaces (None off the main
+    thread, where it cannot)."""
     import threading
 
+    SIGNALLED.clear()
     if threading.current_thread() is not threading.main_thread():
         return None
 
     def interrupt(signum: int, frame: Any) -> None:
         from edocs_jax.multi import RunInterrupted
 
+        SIGNALLED.append(signum)
         raise RunInterrupted(signum)
 
-    previous = signal.signal(signal.SIGTERM, interrupt)
-    return signal.SIG_DFL if previous is None else previous
+    previous = {signum: signal.signal(signum, interrupt) for signum in (signal.SIGTERM, signal.SIGINT)}
+    return {signum: signal.SIG_DFL if handler is None else handler for signum, handler in previous.items()}
+
+
+def raise_if_signalled() -> None:
+    """Raises the signal this process got, if any (its first raise may have been dropped)."""
+    if SIGNALLED:
+        from edocs_jax.multi import RunInterrupted
+
+        raise RunInterrupted(SIGNALLED[-1])
 
 
 def _main(argv: list[str]) -> Path:
