@@ -44,6 +44,7 @@ import json
 import os
 import shutil
 import sys
+import textwrap
 import time
 from pathlib import Path
 from typing import Annotated, Any, Literal
@@ -449,7 +450,10 @@ def curves(records: list[dict[str, Any]], env: str, path: Path) -> None:
     fig.legend(handles, labels, loc="outside lower center", ncol=min(len(labels), 5), fontsize="medium")
     count = "/".join(str(n) for n in sorted(seeds)) or "0"
     title = f"{env}: learning curves, mean (± std where a band is drawn) over {count} seeds"
-    fig.suptitle(title + ("\n" + "; ".join(notes) if notes else ""), fontsize="x-large")
+    # One note a line, wrapped to the figure's width (about 16 characters an inch at this size).
+    width = int(16 * 6.5 * columns / 1.2)
+    lines = [title, *(line for note in notes for line in textwrap.wrap(note, width))]
+    fig.suptitle("\n".join(lines), fontsize="x-large")
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
