@@ -78,6 +78,19 @@ QUOTED_FIGURES: dict[str, dict[str, str]] = {
     },
     "REPRODUCTION.md": {
         "240M": "the paper's AntWall budget per seed: 3 000 generations × 200 rollouts × 400 steps (§4)",
+        "0.5": "λ's arms {0, 0.5} (§3), AntWall's insertion threshold in metres and torque weight (envs/antwall.py)",
+        "20 %": "the 1000-step tasks' budget fraction, a setting (experiments/paper.py, FRACTIONS)",
+        "25 %": "the point of the budget Figure 4's rule compares coverage at (a setting of the rule)",
+        "0.05 s": "AntWall's control step, ours and the public AntWallEnv's (envs/antwall.py)",
+        "0.01 s": "the timestep of DvD-ES's antwall.xml",
+        "4.5": "a wall box's x in DvD-ES's antwall.xml",
+        "1.7": "the wall boxes' y in DvD-ES's antwall.xml",
+        "0.25": "the point maze's goal radius (envs/point.py)",
+        "0.1": "the QD grids' cells and HalfCheetahFwdBwd's control weight (envs/point.py, envs/locomotion.py)",
+        "29.2": "AntWall's farthest point from the goal within its bounds, which sets the reward floor",
+        **{f: "the paper's Table 2, Performance Ranking" for f in ("3.5", "3.75", "4.75", "5.25", "6.75")},
+        **{f: "the paper's Table 7" for f in ("0.015", "0.021", "0.023", "9.570", "9.802", "9.807", "8.900", "9.266",
+                                               "9.567")},
     },
 }
 
@@ -145,8 +158,7 @@ def test_the_figure_finder_sees_figures_and_skips_references_versions_and_code()
 @pytest.mark.parametrize("doc", [
     "README.md",
     "BENCHMARKS.md",
-    pytest.param("REPRODUCTION.md", marks=pytest.mark.xfail(
-        strict=False, reason="REPRODUCTION.md is being rewritten beside this test; its figures are owed their files")),
+    "REPRODUCTION.md",
 ])
 def test_every_published_figure_sits_next_to_the_committed_file_it_comes_from(doc):
     missing = unbacked(doc)
