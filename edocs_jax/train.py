@@ -631,7 +631,7 @@ def drive(
     # own block (StopSignals) then lets a chunk end first.
     interrupts = CompileSignals().__enter__()
     try:
-        return _drive(config, env, resume, seeds, on_chunk, progress, arms, algos, started, interrupts)
+        return _drive(config, env, resume, seeds, on_chunk, progress, arms, algos, on_rows, started, interrupts)
     finally:
         interrupts.close()
 
@@ -645,6 +645,7 @@ def _drive(
     progress: Callable[[dict], None] | None,
     arms: Sequence[Sequence[float]] | None,
     algos: Sequence[str] | None,
+    on_rows: Callable[[dict[str, np.ndarray]], None] | None,
     started: float,
     interrupts: CompileSignals,
 ) -> Driven:
