@@ -16,9 +16,12 @@ after every chunk (the command line's default saves every chunk as well), at two
   next chunk's dispatch.
 
 Each setting runs ``--repeats`` times (the median is kept, the raw figures too). On the CPU
-the host's work and XLA's threads share the same cores, so a ratio from there says how much
-host work is left on the loop's path, not what a GPU would gain; run the same command on a GPU
-for that figure.
+the host's work and XLA's threads share the same cores, and ``chunks_alone_s`` measured on a
+busy machine is noise (it can exceed ``loop_s``); the figure that stays readable there is the
+host's time on the loop's path: ``host_gap_s`` for a loop that overlaps the device, and at least
+``checkpoint_s`` for one that saves between chunks (the code before the overlap, run with this
+script copied into its checkout under another ``--label``). Run the same command on a GPU for
+the device's share of the loop.
 """
 
 from __future__ import annotations
