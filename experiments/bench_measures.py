@@ -7,13 +7,9 @@ Whole trainer iterations are :func:`experiments.measure.time_iterations`.
 from __future__ import annotations
 
 if __name__ == "__main__":  # run as a script: say what to run instead (its imports need the repository on the path)
-    import sys
+    from helper_module import refuse_as_script
 
-    print(
-        "experiments/bench_measures.py is a helper module of experiments/bench.py, "
-        "not a script; run one of those with --help."
-    )
-    raise SystemExit(0 if {"-h", "--help"} & set(sys.argv[1:]) else 2)
+    refuse_as_script(__file__, ("bench.py",))
 
 import functools
 import json

@@ -5,14 +5,9 @@ seed's scalar metrics, and small JSON files written atomically."""
 from __future__ import annotations
 
 if __name__ == "__main__":  # run as a script: say what to run instead (its imports need the repository on the path)
-    import sys
+    from helper_module import refuse_as_script
 
-    print(
-        "experiments/common.py is a helper module of experiments/sweep.py, experiments/paper.py and "
-        "experiments/bench_envs.py, "
-        "not a script; run one of those with --help."
-    )
-    raise SystemExit(0 if {"-h", "--help"} & set(sys.argv[1:]) else 2)
+    refuse_as_script(__file__, ("sweep.py", "paper.py", "bench_envs.py"))
 
 import ast
 import dataclasses
