@@ -559,11 +559,15 @@ def stopped_line(stopped: Stopped, argv: list[str]) -> str:
 
 def resume_command(argv: list[str]) -> str:
     """The command line that continues a run started by ``argv``: the same flags with
-    ``--resume`` (``--auto-resume`` kept as it is; ``--overwrite`` dropped: it would start afresh)."""
+    ``--resume`` (``--auto-resume`` kept as it is; ``--overwrite`` dropped: it would start afresh).
+    It names the program as this process ran it, the installed script's path or this very
+    interpreter, so that it works as printed in a shell where no virtualenv is active."""
     kept = [a for a in argv if a not in ("--resume", "--overwrite")]
     if "--auto-resume" not in kept:
         kept.append("--resume")
-    return " ".join([program_name(), *map(shlex.quote, kept)])
+    script = os.path.abspath(sys.argv[0]) if sys.argv and os.path.basename(sys.argv[0]) == "edocs-train" else None
+    program = [script] if script is not None else [sys.executable, "-m", "edocs_jax"]
+    return shlex.join([*program, *kept])
 
 
 def cpu_note(env_name: str, platform: str) -> str | None:

@@ -79,6 +79,7 @@ from experiments.common import (  # noqa: E402
     package_versions,
     parse_overrides,
     read_json,
+    run_stoppable,
     scalar_metrics,
     whole_iterations,
     write_json,
@@ -816,4 +817,4 @@ def main(argv: list[str] | None = None) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    run_stoppable(main)

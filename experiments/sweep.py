@@ -64,6 +64,7 @@ from experiments.common import (  # noqa: E402
     PAPER_SEEDS,
     comparable,
     parse_overrides,
+    run_stoppable,
     scalar_metrics,
     whole_iterations,
     write_json,
@@ -532,4 +533,4 @@ def parse_command_line(argv: list[str] | None = None) -> Sweep:
 
 
 if __name__ == "__main__":
-    main(parse_command_line())
+    run_stoppable(lambda: main(parse_command_line()))

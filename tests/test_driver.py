@@ -230,7 +230,7 @@ def test_ctrl_c_on_the_command_line_saves_and_the_printed_command_resumes(tmp_pa
     assert refused.value.code == 2 and "--resume to continue it" in capsys.readouterr().err
     # The printed command continues it, to exactly the uninterrupted run's results.
     command = shlex.split(lines[0].split("Continue with: ")[1])
-    assert command[:3] == ["python", "-m", "edocs_jax"] and command[-1] == "--resume"
+    assert command[:3] == [sys.executable, "-m", "edocs_jax"] and command[-1] == "--resume"  # works as printed
     assert cli.run(command[3:]) == folder.parent
     reference = cli.run(["--results-dir", str(tmp_path / "whole"), *FLAGS])
     assert results_of(folder.parent) == results_of(reference)

@@ -268,3 +268,38 @@ def test_the_documented_k_grid_runs_every_k_at_whole_iterations_within_the_budge
     records = [{"run": run, "config": sweep.comparable(c), "seeds": [0], "metrics": one_seed}
                for run, c in zip(sweep.runs_of(s), configs, strict=True)]
     assert "| | ES generations spent | 1980 | 2000 | 1960 | 1980 |" in sweep.table(records)
+
+
+@pytest.mark.slow  # CI runs it (.ci/run)
+def test_ctrl_c_ends_the_sweep_in_one_line_and_the_printed_command_finishes_it(tmp_path):
+    import os
+    import shlex
+    import signal
+    import subprocess
+    import time
+
+    root = Path(__file__).resolve().parents[1]
+    tiny = ["hidden_sizes=(8,)", "archive_size=8", "novelty_k=3", "episode_length=20", "num_pairs=8"]
+    argv = [str(root / "experiments" / "sweep.py"), "--quick", "--algos", "vanilla_es", "--seeds", "0", "1",
+            "--results-dir", str(tmp_path), "--checkpoint-every", "2", "--set", *tiny]
+    env = {**os.environ, "JAX_PLATFORMS": "cpu"}
+    child = subprocess.Popen([sys.executable, *argv], cwd=tmp_path, env=env, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not any(p.name.isdigit() for p in tmp_path.rglob("*") if p.is_dir()) and time.monotonic() < deadline:
+            assert child.poll() is None, child.communicate()[1][-3000:]
+            time.sleep(0.2)
+        child.send_signal(signal.SIGINT)
+        _, err = child.communicate(timeout=300)
+    finally:
+        if child.poll() is None:
+            child.kill()
+    assert child.returncode == 130 and "Traceback" not in err, err[-3000:]
+    (line,) = [line for line in err.splitlines() if line.strip()]
+    assert line.startswith("Stopped by SIGINT; the run in progress is saved in "), line
+    command = shlex.split(line.split("Continue with: ")[1])
+    assert command == [sys.executable, *argv]  # this interpreter: it works as printed, with no venv active
+    again = subprocess.run(command, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert (tmp_path / "runs" / "point_maze" / "vanilla_es.json").exists()
