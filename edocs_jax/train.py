@@ -492,7 +492,7 @@ class StopSignals:
         self._restore()
 
 
-class CompileSignals:
+class CompileSignals(StopSignals):
     """A ``with`` block around a run's compiling in which SIGINT and SIGTERM stop the run.
 
     The handler raises :class:`RunInterrupted` at once, and also notes the signal: a signal
@@ -501,19 +501,6 @@ class CompileSignals:
     and the run would go on as if no Ctrl-C had come. :meth:`check`, called between the
     compiling's steps, raises it again then. On other threads than the main one the block
     changes nothing (no handler can be set there)."""
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __init__(self, enabled: bool = True):
-        self.enabled = enabled and threading.current_thread() is threading.main_thread()
-        self.received: int | None = None
-        self.previous: dict[int, Any] = {}
-
-    def __enter__(self) -> CompileSignals:
-        if self.enabled:
-            for signum in self.SIGNALS:
-                self.previous[signum] = signal.signal(signum, self._handle)
-        return self
 
     def _handle(self, signum: int, frame: Any) -> None:
         self.received = signum
@@ -534,13 +521,9 @@ class CompileSignals:
                 continue
 
     def close(self) -> None:
-        """Gives the signals back to the handlers there were (again: nothing)."""
-        for signum, handler in self.previous.items():
-            signal.signal(signum, signal.SIG_DFL if handler is None else handler)  # None: set outside Python
-        self.previous = {}
-
-    def __exit__(self, *exc: Any) -> None:
-        self.close()
+        """Gives the signals back to the handlers there were (again: nothing), before the
+        block ends: the loop's own :class:`StopSignals` takes them over."""
+        self._restore()
 
 
 @dataclasses.dataclass
@@ -629,11 +612,8 @@ def drive(
     started = time.perf_counter()
     # From here to the loop (building, tracing, compiling) a signal stops the run; the loop's
     # own block (StopSignals) then lets a chunk end first.
-    interrupts = CompileSignals().__enter__()
-    try:
+    with CompileSignals() as interrupts:
         return _drive(config, env, resume, seeds, on_chunk, progress, arms, algos, on_rows, started, interrupts)
-    finally:
-        interrupts.close()
 
 
 def _drive(
