@@ -22,9 +22,9 @@ with its defaults; tests compare against it):
   (ties broken by the lowest index pair).
 - ``spectral``: RBF affinity exp(-γ‖x − y‖²) (γ = 1, scikit-learn's default; the diagonal
   ignored, as ``scipy.sparse.csgraph.laplacian`` does), the k leading eigenvectors of the
-  normalised affinity D^-1/2 A D^-1/2 (the k smallest of the normalised Laplacian), each
-  row divided by sqrt(degree) as ``sklearn.manifold.spectral_embedding`` does, then
-  K-means on that embedding.
+  normalised affinity I − L (the k smallest of the normalised Laplacian L), each row
+  divided by sqrt(degree), as ``sklearn.manifold.spectral_embedding`` does
+  (``spectral_embedding``), then K-means on that embedding.
 - ``birch``: phase 1 inserts the points in order into a flat list of clustering features
   (n, linear sum, squared sum): a point joins its nearest subcluster if the merged
   subcluster's radius stays within ``threshold`` (0.5, scikit-learn's default, in
@@ -104,6 +104,32 @@ def ward(points: jax.Array, k: int, mask: jax.Array | None = None) -> jax.Array:
     return _compact_labels(representative, active, mask)
 
 
+def spectral_embedding(points: jax.Array, k: int, mask: jax.Array | None = None, *,
+                       gamma: float = SPECTRAL_GAMMA) -> jax.Array:
+    """The (n, k) spectral embedding of the valid rows of ``points`` (rows of masked points 0):
+    the k leading eigenvectors of I − L, L the normalised Laplacian of the RBF affinity (the
+    k smallest of L), each row divided by sqrt(degree), as
+    ``sklearn.manifold.spectral_embedding(..., norm_laplacian=True, drop_first=False)``.
+
+    A valid point of no affinity to any other (isolated: exp(−γ‖x − y‖²) underflows) gets
+    degree 1 and a 1 on its diagonal of I − L, as ``scipy.sparse.csgraph.laplacian(normed=
+    True)`` gives it: it is a cluster of its own, as in scikit-learn.
+    """
+    points, mask = _prepare(points, mask)
+    n = points.shape[0]
+    pair_ok = mask[:, None] & mask[None, :] & ~jnp.eye(n, dtype=bool)
+    affinity = jnp.where(pair_ok, jnp.exp(-gamma * squared_distances(points, points)), 0.0)
+    degree = jnp.sum(affinity, axis=1)
+    isolated = degree == 0
+    inv_sqrt = 1.0 / jnp.sqrt(jnp.where(isolated, 1.0, degree))
+    # I − L: the normalised affinity, plus scipy's 1 for isolated valid points; its spectrum
+    # lies in [-1, 1], so masked rows get -2, below every valid eigenvalue.
+    diagonal = jnp.where(mask, isolated.astype(jnp.float32), -2.0)
+    normalised = inv_sqrt[:, None] * affinity * inv_sqrt[None, :] + jnp.diag(diagonal)
+    _, vectors = jnp.linalg.eigh(normalised)  # ascending eigenvalues
+    return jnp.where(mask[:, None], vectors[:, -k:] * inv_sqrt[:, None], 0.0)
+
+
 def spectral(
     key: jax.Array,
     points: jax.Array,
@@ -114,19 +140,9 @@ def spectral(
     kmeans_steps: int = 30,
     kmeans_restarts: int = 4,
 ) -> jax.Array:
-    """Spectral clustering (normalised affinity, K-means on the embedding; module docstring)."""
+    """Spectral clustering: K-means on ``spectral_embedding`` (module docstring)."""
     points, mask = _prepare(points, mask)
-    n = points.shape[0]
-    off_diagonal = ~jnp.eye(n, dtype=bool)
-    pair_ok = mask[:, None] & mask[None, :] & off_diagonal
-    affinity = jnp.where(pair_ok, jnp.exp(-gamma * squared_distances(points, points)), 0.0)
-    degree = jnp.sum(affinity, axis=1)
-    inv_sqrt = jnp.where(mask & (degree > 0), 1.0 / jnp.sqrt(jnp.maximum(degree, 1e-30)), 0.0)
-    normalised = inv_sqrt[:, None] * affinity * inv_sqrt[None, :]
-    # Its spectrum lies in [-1, 1]; masked rows get eigenvalue -2, below every valid one.
-    normalised = normalised - 2.0 * jnp.diag((~mask).astype(jnp.float32))
-    _, vectors = jnp.linalg.eigh(normalised)  # ascending eigenvalues
-    embedding = vectors[:, -k:] * inv_sqrt[:, None]
+    embedding = spectral_embedding(points, k, mask, gamma=gamma)
     _, labels = kmeans(key, embedding, k, mask, num_steps=kmeans_steps, n_init=kmeans_restarts)
     return labels
 
@@ -187,4 +203,6 @@ def cluster(
     raise ValueError(f"unknown clustering {name!r}; known: {', '.join(CLUSTERINGS)}")
 
 
-__all__ = ["BIRCH_THRESHOLD", "CLUSTERINGS", "SPECTRAL_GAMMA", "birch", "cluster", "spectral", "ward"]
+__all__ = [
+    "BIRCH_THRESHOLD", "CLUSTERINGS", "SPECTRAL_GAMMA", "birch", "cluster", "spectral", "spectral_embedding", "ward",
+]

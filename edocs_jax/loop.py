@@ -321,6 +321,14 @@ def task_scores(archive: archive_lib.Archive, eval_metrics: tuple) -> dict[str, 
 # -- warm-up (Algorithm 1, lines 1-5) ------------------------------------------------------
 
 
+def draw_behaviour_states(key: jax.Array, samples: jax.Array, count: int) -> jax.Array:
+    """The action characterization's ``count`` states (§4.3), drawn from ``samples`` (one
+    observation per warm-up episode): without replacement, so no state counts twice, unless
+    there are fewer samples than states."""
+    picks = jax.random.choice(key, samples.shape[0], (count,), replace=samples.shape[0] < count)
+    return samples[picks]
+
+
 def insert_archive(ctx: Context, state: LoopState, policies: Offspring) -> LoopState:
     """§3.1's insertion of evaluated policies into the archive, in order (the default of
     ``Algorithm.insert``)."""
@@ -381,13 +389,9 @@ def warm_up(
     episodes, rewards, descriptors, extras = evaluate(probe, state, params, eval_key)
     if config.normalize_observations:
         stats = stats.merge(episodes.obs_dev_sum, episodes.obs_dev_sq_sum, episodes.obs_count)
-    samples = episodes.samples
-    picks = jax.random.choice(
-        states_key, samples.shape[0], (config.behavior_states,), replace=samples.shape[0] < config.behavior_states
-    )
     # Drawn once per run and kept (DvD-ES draws its states anew every iteration): the
     # archive's action descriptors stay comparable (Config's docstring says why).
-    behavior_states = samples[picks]
+    behavior_states = draw_behaviour_states(states_key, episodes.samples, config.behavior_states)
     state = state.replace(obs_stats=stats, behavior_states=behavior_states)
     if config.behavior == "action":
         descriptors = action_descriptors(ctx.policy, params, stats, behavior_states)

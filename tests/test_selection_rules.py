@@ -349,3 +349,57 @@ def test_ward_and_birch_match_scikit_learn_and_spectral_finds_blobs():
     blobs = np.concatenate([c + 0.1 * rng.normal(size=(8, 2)) for c in REGIONS]).astype(np.float32)
     labels = np.asarray(clustering.spectral(jax.random.key(0), blobs, 4))
     assert adjusted_rand_score(labels, np.repeat(np.arange(4), 8)) == 1.0
+
+
+def test_spectral_embedding_matches_scipys_normalised_laplacian():
+    """The embedding against NumPy on scipy's normalised Laplacian, with masked rows and an
+    isolated point (its own cluster, as in scikit-learn). Compared as E·Eᵀ, which the
+    eigenvectors' signs and any rotation within a repeated eigenvalue leave unchanged."""
+    from scipy.sparse.csgraph import laplacian
+
+    rng = np.random.default_rng(3)
+    isolated = [[50.0, 50.0]]
+    junk = rng.normal(size=(3, 2)) * 100  # masked rows: their values must not count
+    points = np.concatenate([rng.uniform(0, 2, size=(12, 2)), isolated, junk]).astype(np.float32)
+    mask = np.array([True] * 13 + [False] * 3)
+    k = 3
+    valid = points[mask].astype(np.float64)
+    affinity = np.exp(-((valid[:, None] - valid[None]) ** 2).sum(-1))
+    np.fill_diagonal(affinity, 0.0)
+    normalised_laplacian, sqrt_degree = laplacian(affinity, normed=True, return_diag=True)
+    values, vectors = np.linalg.eigh(np.eye(len(valid)) - normalised_laplacian)
+    assert values[-k] - values[-k - 1] > 0.05  # the k leading eigenvectors are well defined
+    np.testing.assert_allclose(values[-2:], 1.0)  # the cloud's and the isolated point's
+    reference = vectors[:, -k:] / sqrt_degree[:, None]
+    embedding = np.asarray(clustering.spectral_embedding(points, k, mask))
+    assert embedding.shape == (16, k)
+    np.testing.assert_allclose(embedding[mask] @ embedding[mask].T, reference @ reference.T, atol=1e-5)
+    assert np.all(embedding[~mask] == 0.0)
+    # As many eigenvectors as valid points: they span them all, and E·Eᵀ = D⁻¹ (degree D),
+    # whatever the masked rows' eigenvalues beside the valid ones' (here 1 and -1).
+    pair, both = np.array([[0.0, 0.0], [0.6, 0.0], [0.1, 0.2], [5.0, 5.0]], np.float32), np.array([1, 1, 0, 0], bool)
+    embedding = np.asarray(clustering.spectral_embedding(pair, 2, both))[both]
+    np.testing.assert_allclose(embedding @ embedding.T, np.eye(2) / np.exp(-0.36), rtol=1e-5, atol=1e-6)
+
+
+def test_cluster_runs_the_clustering_it_is_named():
+    """On two rings, where the four clusterings disagree pairwise, ``cluster(name)`` gives
+    that clustering's labels."""
+    inner = np.linspace(0, 2 * np.pi, 10, endpoint=False)
+    outer = np.linspace(0, 2 * np.pi, 20, endpoint=False)
+    rings = np.concatenate([0.5 * np.c_[np.cos(inner), np.sin(inner)],
+                            3.0 * np.c_[np.cos(outer), np.sin(outer)]]).astype(np.float32)
+    key = jax.random.key(0)
+    own = {"kmeans": np.asarray(clustering.kmeans(key, rings, 2, num_steps=30, n_init=4)[1]),
+           "ward": np.asarray(clustering.ward(rings, 2)),
+           "spectral": np.asarray(clustering.spectral(key, rings, 2)),
+           "birch": np.asarray(clustering.birch(rings, 2))}
+    assert set(own) == set(clustering.CLUSTERINGS)
+    for a, b in itertools.combinations(own, 2):
+        assert adjusted_rand_score(own[a], own[b]) < 0.5, (a, b)
+    # Spectral clustering separates the rings; the others cut across them.
+    assert adjusted_rand_score(own["spectral"], np.repeat([0, 1], [10, 20])) == 1.0
+    for name, labels in own.items():
+        np.testing.assert_array_equal(np.asarray(clustering.cluster(name, key, rings, 2)), labels, err_msg=name)
+    with pytest.raises(ValueError, match="unknown clustering 'dbscan'; known: kmeans, ward, spectral, birch"):
+        clustering.cluster("dbscan", key, rings, 2)

@@ -22,7 +22,7 @@ from edocs_jax import Config, es
 from edocs_jax import archive as archive_lib
 from edocs_jax import bandit as bandit_lib
 from edocs_jax.config import bandit_arms
-from edocs_jax.loop import LoopState, Offspring, Selection, warm_up, zero_steps
+from edocs_jax.loop import LoopState, Offspring, Selection, draw_behaviour_states, warm_up, zero_steps
 from edocs_jax.policy import ObsStats
 from edocs_jax.selection import ALGORITHMS, common, cvt_es, dos, dvd_es, edocs, me_es, nsr_es, qd_rl, vanilla_es
 
@@ -552,3 +552,15 @@ def test_the_warm_up_adds_its_l_policies_by_the_archives_insertion_rule(warm_ups
     np.testing.assert_array_equal(one.archive.params[0], every.archive.params[best])
     records = sum(rewards[j] > rewards[:j].max(initial=-np.inf) for j in range(6))
     assert int(one.archive.next_order) == records
+
+
+def test_the_action_characterizations_states_are_drawn_without_replacement_while_samples_last():
+    samples = jnp.arange(25 * 3, dtype=jnp.float32).reshape(25, 3)
+    for seed in range(3):
+        states = np.asarray(draw_behaviour_states(jax.random.key(seed), samples, 20))
+        rows = states[:, 0] // 3
+        assert states.shape == (20, 3) and np.all(states == np.asarray(samples)[rows.astype(int)])
+        assert len(set(rows.tolist())) == 20  # no sample twice
+    # Fewer samples than states: each sample may count more than once.
+    states = np.asarray(draw_behaviour_states(jax.random.key(0), samples[:4], 20))
+    assert states.shape == (20, 3) and set((states[:, 0] // 3).astype(int).tolist()) <= {0, 1, 2, 3}

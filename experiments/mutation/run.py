@@ -100,6 +100,8 @@ def main(argv: list[str] | None = None) -> None:
     if not copy.exists():
         copy.mkdir()
         copy_repository(copy)
+        commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, check=True, capture_output=True, text=True)
+        (work / "commit").write_text(commit.stdout)
     sessions = {}
     for module, tests in modules.items():
         name = module.replace("/", "_").removesuffix(".py")
@@ -108,10 +110,17 @@ def main(argv: list[str] | None = None) -> None:
         if not db.exists():
             subprocess.run([COSMIC_RAY, "init", str(cfg), str(db)], cwd=copy, check=True)
         sessions[module] = (cfg, db)
+    started = work / "started"  # when the first session began, for --summarize's seconds
+    if not started.exists():
+        started.write_text(f"{time.time()}\n")
     jobs = []
     for module, (_, db) in sessions.items():
         with use_db(str(db), WorkDB.Mode.open) as work_db:
-            jobs += [(module, item.job_id) for item in work_db.work_items]
+            # In the order of the mutants' places, not of cosmic-ray's random job ids: the same
+            # tree and seed give the same sample.
+            items = sorted(work_db.work_items, key=lambda item: (
+                tuple(item.mutations[0].start_pos), item.mutations[0].operator_name, item.mutations[0].occurrence))
+            jobs += [(module, item.job_id) for item in items]
     chosen = set(random.Random(args.seed).sample(jobs, args.sample)) if args.sample else set(jobs)
     spans: dict = {}
     for module, (_, db) in sessions.items():
@@ -132,18 +141,18 @@ def main(argv: list[str] | None = None) -> None:
         subprocess.run([COSMIC_RAY, "exec", str(cfg), str(db)], cwd=copy, check=True,
                        env={**os.environ, "PYTHONPATH": str(copy), "JAX_PLATFORMS": "cpu"})
         seconds[module] = time.time() - start
-    write_summary(args, sessions, chosen, len(jobs), seconds, copy)
+    write_summary(args, work, sessions, chosen, len(jobs), seconds, copy)
 
 
-def session_seconds(sessions) -> dict[str, float]:
+def session_seconds(work: Path, sessions) -> dict[str, float]:
     """For a summary of sessions run earlier (cosmic-ray keeps no timings): all of them as one,
-    from the first config's writing to the last result's."""
-    start = min(cfg.stat().st_mtime for cfg, _ in sessions.values())
+    from the first session's start (``started``, written once) to the last result's."""
+    start = float((work / "started").read_text())
     end = max(db.stat().st_mtime for _, db in sessions.values())
     return {"all modules": end - start}
 
 
-def write_summary(args, sessions, chosen, total, seconds, copy: Path) -> None:
+def write_summary(args, work: Path, sessions, chosen, total, seconds, copy: Path) -> None:
     counts = dict(killed=0, survived=0, timeout=0, equivalent=0, incompetent=0)
     survivors, equivalent, per_module, spans = [], [], {}, {}
     for module, (_, db) in sessions.items():
@@ -174,11 +183,11 @@ def write_summary(args, sessions, chosen, total, seconds, copy: Path) -> None:
     mutants = sum(counts.values())
     run_count = mutants - counts["equivalent"]
     if not seconds:  # --summarize: the time the sessions recorded, from each mutant's start and end
-        seconds = session_seconds(sessions)
+        seconds = session_seconds(work, sessions)
     summary = dict(
         tool="cosmic-ray", version=version("cosmic-ray"),
         date=datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
-        modules=list(sessions), all_mutants=total,
+        commit=(work / "commit").read_text().strip(), modules=list(sessions), all_mutants=total,
         sample=dict(n=len(chosen), seed=args.seed, run=run_count) if args.sample else None,
         mutants=mutants, **counts, equivalent_mutants=equivalent,
         seconds=round(sum(seconds.values())), seconds_per_mutant=round(sum(seconds.values()) / max(run_count, 1), 1),
