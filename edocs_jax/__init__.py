@@ -7,7 +7,8 @@ that differ only in data (Table 5's fixed λ; Vanilla ES beside NSR-ES) times se
 in one program. A run stopped by Ctrl-C or SIGTERM raises :class:`RunInterrupted` after
 saving its checkpoint. The
 building blocks are public for users who compose their own algorithm: :func:`kmeans`, the
-archive (:mod:`archive`), the UCB bandit (:mod:`bandit`) and the ES step (:mod:`es`).
+containers (:mod:`containers`: the archive, novelty, the novelty log, the grid), the bandits
+(:mod:`bandits`: EDO-CS's UCB, DvD-ES's Thompson sampling) and the ES step (:mod:`es`).
 """
 
 import importlib.util
@@ -38,12 +39,12 @@ def _mount_checkout_envs() -> None:
 
 _mount_checkout_envs()
 
-from edocs_jax import archive, bandit, envs, es
+from edocs_jax import bandits, containers, envs, es
+from edocs_jax.api import SeedsResult, TrainResult, train, train_seeds, train_variants
 from edocs_jax.config import Config
+from edocs_jax.driver import RunInterrupted
 from edocs_jax.kmeans import kmeans
-from edocs_jax.multi import SeedsResult, train_seeds, train_variants
 from edocs_jax.selection import ALGORITHMS, Algorithm
-from edocs_jax.train import RunInterrupted, TrainResult, train
 
 __all__ = [
     "ALGORITHMS",
@@ -52,8 +53,8 @@ __all__ = [
     "RunInterrupted",
     "SeedsResult",
     "TrainResult",
-    "archive",
-    "bandit",
+    "bandits",
+    "containers",
     "envs",
     "es",
     "kmeans",

@@ -408,8 +408,9 @@ def run_one(
     when ``checkpoints`` is False, the comparison run's case); returns the folder, the final
     metrics row and the result files."""
     from edocs_jax import checkpoint, report, sharding
+    from edocs_jax.api import train
     from edocs_jax.checkpoint import CheckpointError
-    from edocs_jax.train import resolve, train
+    from edocs_jax.program import resolve
 
     try:
         resolved = resolve(config, env)
@@ -594,7 +595,7 @@ def run(argv: list[str] | None = None) -> Path:
     """Parses the command line, runs it, prints the summary; returns the results folder.
 
     SIGTERM is turned into the exception that Ctrl-C raises, so that both stop the run
-    the same way (:class:`edocs_jax.train.RunInterrupted`, raised between chunks, where the
+    the same way (:class:`edocs_jax.driver.RunInterrupted`, raised between chunks, where the
     loop saves a checkpoint first) and neither prints a traceback."""
     argv = sys.argv[1:] if argv is None else list(argv)
     previous = terminate_as_interrupt()
@@ -621,7 +622,7 @@ SIGNALLED: list[int] = []
 
 
 def terminate_as_interrupt() -> Any:
-    """Makes SIGTERM, and Ctrl-C (SIGINT), raise :class:`~edocs_jax.train.RunInterrupted`
+    """Makes SIGTERM, and Ctrl-C (SIGINT), raise :class:`~edocs_jax.driver.RunInterrupted`
     and note the signal in :data:`SIGNALLED`; the handlers it replaces (None off the main
     thread, where it cannot)."""
     import threading
@@ -631,7 +632,7 @@ def terminate_as_interrupt() -> Any:
         return None
 
     def interrupt(signum: int, frame: Any) -> None:
-        from edocs_jax.multi import RunInterrupted
+        from edocs_jax.driver import RunInterrupted
 
         SIGNALLED.append(signum)
         raise RunInterrupted(signum)
@@ -643,7 +644,7 @@ def terminate_as_interrupt() -> Any:
 def raise_if_signalled() -> None:
     """Raises the signal this process got, if any (its first raise may have been dropped)."""
     if SIGNALLED:
-        from edocs_jax.multi import RunInterrupted
+        from edocs_jax.driver import RunInterrupted
 
         raise RunInterrupted(SIGNALLED[-1])
 
@@ -667,7 +668,7 @@ def _main(argv: list[str]) -> Path:
     args, config = parse(argv)
     join_processes(args)
     from edocs_jax import sharding
-    from edocs_jax.train import make_env
+    from edocs_jax.program import make_env
 
     try:
         env = make_env(config)

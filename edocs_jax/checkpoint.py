@@ -3,7 +3,7 @@
 A checkpoint is one orbax step directory per saved iteration, ``<checkpoint_dir>/<iteration>/``,
 holding three items:
 
-- ``state``: every array of the :class:`~edocs_jax.loop.LoopState` (archive, bandit, the
+- ``state``: every array of the :class:`~edocs_jax.state.LoopState` (archive, bandit, the
   algorithm's own state with its optimiser states, observation statistics, the action
   characterization's states, PRNG key, iteration, env steps, non-finite count), as a flat
   dict ``leaf_00000, leaf_00001, ...`` in the order of ``jax.tree.leaves``. Typed PRNG keys
@@ -85,7 +85,7 @@ class Restored:
 def run_signature(ctx: Any) -> dict[str, Any]:
     """What a checkpoint must agree on with the run resuming it, as plain JSON values.
 
-    ``ctx`` is the run's :class:`~edocs_jax.loop.Context`; its config is the resolved one
+    ``ctx`` is the run's :class:`~edocs_jax.state.Context`; its config is the resolved one
     (env defaults filled in), so a change of an env default is caught too.
     """
     config = {

@@ -82,7 +82,7 @@ class Config:
     - bandit rewards: a policy's reward gain over its parent's archived reward, divided
       by the archive's reward spread (max − min) at selection and clipped to [-1, 1], so
       that ``ucb_c`` means the same on every task; K draws per iteration use pending
-      counts (``edocs_jax.bandit``).
+      counts (``edocs_jax.bandits.ucb``).
     - each offspring is evaluated on ``eval_episodes`` episodes from fresh reset keys;
       its reward is the mean return, its descriptor the mean descriptor.
     - ES optimiser state (Adam) is fresh for every selected archive policy: an
@@ -166,7 +166,7 @@ class Config:
     UCB, EDO-DOS's, DvD-ES's Thompson sampling). It is data, not structure: the run's bandit
     gets as many arms as ``lambda_arms``, each equal to this λ (:func:`bandit_arms`), so that
     whatever it draws is this λ, and runs that differ only here are one compiled program
-    (``edocs_jax.multi.train_variants``)."""
+    (``edocs_jax.train_variants``)."""
 
     # -- the physics --
     backend: str | None = None

@@ -5,7 +5,7 @@ between chunks the host keeps them (:class:`MetricsHistory`, whose rows checkpoi
 streams them to a JSONL file (:class:`JsonlSink`) and to TensorBoard
 (:class:`TensorBoardSink`), and shows the latest on a progress bar (:class:`ProgressBar`,
 which the command line and sweeps use for their own runs too). The host loop of every
-run (:func:`edocs_jax.train.drive`) opens the outputs a config asks for; a run of seeds
+run (:func:`edocs_jax.driver.drive`) opens the outputs a config asks for; a run of seeds
 vmapped together streams a line per iteration and seed (:class:`SeedsJsonlSink`) and a
 TensorBoard run per seed (:class:`SeedsTensorBoardSink`). Results written after a run are
 :mod:`edocs_jax.report`'s.

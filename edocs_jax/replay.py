@@ -21,7 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from edocs_jax.policy import ObsStats, Policy
-from edocs_jax.train import build
+from edocs_jax.program import build
 
 
 def best_slots(archive: Any, k: int) -> np.ndarray:

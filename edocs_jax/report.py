@@ -75,7 +75,7 @@ def metrics_csv(metrics: dict[str, np.ndarray]) -> str:
 
 def write_results(result: Any, env: Any, directory: str | Path) -> dict[str, Path]:
     """Writes ``metrics.json``, ``metrics.csv``, ``archive.json``, ``archive.png`` and
-    ``curve.png`` for a :class:`~edocs_jax.train.TrainResult`; returns their paths."""
+    ``curve.png`` for a :class:`~edocs_jax.api.TrainResult`; returns their paths."""
     import dataclasses
 
     directory = Path(directory)

@@ -31,7 +31,7 @@ run up to floating-point reassociation (the observation sums are added in a diff
 order), so archives agree within float tolerance, not bit for bit. ``devices`` may differ
 between a checkpoint and the run that resumes it.
 
-Vmapped seeds (:func:`edocs_jax.multi.train_seeds`) keep the seed axis unsharded and
+Vmapped seeds (:func:`edocs_jax.train_seeds`) keep the seed axis unsharded and
 shard each seed's K·2n axis the same way.
 
 Several processes

@@ -18,7 +18,7 @@ exceeded; results are written after every section, so a run cut short still repo
   counted as Brax's ``training/sps`` counts: perturbation rollouts' env steps over the
   wall time of training (ours includes the per-iteration evaluation and archive update).
 - ``seeds``: EDO-CS on AntWall for S seeds vmapped in one program (as
-  ``edocs_jax.multi.train_seeds`` builds it), and the paper budget extrapolated from
+  ``edocs_jax.train_seeds`` builds it), and the paper budget extrapolated from
   the measured iterations against S sequential Brax ES runs.
 - ``selection``: one EDO-CS selection call (K-means, picks, bandit) at archive sizes
   20 ... 100 000, as a jitted call on device-resident state (its time includes one
@@ -61,7 +61,7 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 from edocs_jax.__main__ import strip_markup  # noqa: E402
 from edocs_jax.config import Config  # noqa: E402
 from edocs_jax.loop import warm_up  # noqa: E402
-from edocs_jax.train import build, make_chunk  # noqa: E402
+from edocs_jax.program import build, make_chunk  # noqa: E402
 from experiments import bench_measures as m  # noqa: E402
 from experiments import measure  # noqa: E402
 from experiments.bench_tables import markdown  # noqa: E402

@@ -44,7 +44,7 @@ sys.path.insert(0, str(ROOT))
 import edocs_jax  # noqa: E402
 from edocs_jax import Config  # noqa: E402
 from edocs_jax.loop import warm_up  # noqa: E402
-from edocs_jax.train import build, make_chunk  # noqa: E402
+from edocs_jax.program import build, make_chunk  # noqa: E402
 
 ITERATIONS = 100
 

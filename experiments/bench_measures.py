@@ -24,13 +24,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from edocs_jax import archive as archive_lib
 from edocs_jax import envs
 from edocs_jax.config import Config
+from edocs_jax.containers import archive as archive_lib
 from edocs_jax.loop import warm_up
 from edocs_jax.policy import ObsStats, make_policy
+from edocs_jax.program import build
 from edocs_jax.rollout import run_episodes
-from edocs_jax.train import build
 from experiments.measure import block, compile_fn, device_memory, median, timed
 
 # -- envs -------------------------------------------------------------------------------------

@@ -37,11 +37,11 @@ import jax.numpy as jnp
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-from edocs_jax.archive import Archive  # noqa: E402
 from edocs_jax.config import Config  # noqa: E402
+from edocs_jax.containers.archive import Archive  # noqa: E402
 from edocs_jax.loop import warm_up  # noqa: E402
 from edocs_jax.presets import paper_settings  # noqa: E402
-from edocs_jax.train import build  # noqa: E402
+from edocs_jax.program import build  # noqa: E402
 from experiments.measure import Results, choose_sizes, median, parse_size, run_meta, timed  # noqa: E402
 
 ALGOS = ("edocs", "edo_dos_pair", "edo_dos_det")

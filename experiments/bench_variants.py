@@ -27,8 +27,8 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
+from edocs_jax.api import train_seeds, train_variants
 from edocs_jax.config import Config  # noqa: E402
-from edocs_jax.multi import train_seeds, train_variants  # noqa: E402
 from edocs_jax.selection import ALGORITHMS  # noqa: E402
 from experiments.measure import TINY_CONFIG, Results, choose_sizes, parse_size, run_meta  # noqa: E402
 

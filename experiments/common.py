@@ -96,7 +96,7 @@ def run_stoppable(main: Callable[[], object]) -> None:
     """Runs a script's ``main()`` so that Ctrl-C and SIGTERM end it in one line, with the
     shell's status (130, 143) and no traceback.
 
-    The run in progress finishes its chunk and saves first (``edocs_jax.train.drive``); the
+    The run in progress finishes its chunk and saves first (``edocs_jax.driver.drive``); the
     line says where its checkpoint is and gives the command that goes on, with the interpreter
     that ran this one (so that it works as printed in a shell without the virtualenv active):
     the same command, which skips what is finished and continues what was saved."""

@@ -34,8 +34,9 @@ import numpy as np
 
 from edocs_jax import sharding
 from edocs_jax.config import Config
-from edocs_jax.loop import total_steps, warm_up
-from edocs_jax.train import build, make_chunk
+from edocs_jax.loop import warm_up
+from edocs_jax.program import build, make_chunk
+from edocs_jax.state import total_steps
 
 TINY_CONFIG: dict[str, Any] = {
     "num_selected": 2,
@@ -121,8 +122,8 @@ def seed_keys(seeds: int) -> jax.Array:
 def time_iterations(config: Config, seeds: int, reps: int) -> dict[str, Any]:
     """Compiles and runs whole iterations of ``config`` (one per compiled chunk), 1 or S seeds vmapped.
 
-    The program is :func:`edocs_jax.train.make_chunk` (over a seeds axis for S > 1,
-    as :func:`edocs_jax.multi.train_seeds` does), the loop state placed on the config's
+    The program is :func:`edocs_jax.program.make_chunk` (over a seeds axis for S > 1,
+    as :func:`edocs_jax.train_seeds` does), the loop state placed on the config's
     device mesh and donated. Returns the seconds of each phase, the median of ``reps``
     iterations after the first (compiling) one, live env steps per second (from
     ``LoopState.env_steps``), and the programs' memory.

@@ -9,12 +9,12 @@
     python experiments/paper.py run --worker 0 --workers 4   # worker 0 of 4 (one a GPU) into the same results
 
 The plan (``PLAN``), in the order it runs, with the six seeds of §4 (2016-2021) vmapped
-in one program per run (:func:`edocs_jax.multi.train_seeds`):
+in one program per run (:func:`edocs_jax.train_seeds`):
 
 1. AntWall (Figure 2): every algorithm of Table 1 at ``Config.paper("antwall")``; Figure 4 is
    the EDO-CS run's archive, recorded at every chunk end;
 2. Table 5 on AntWall: EDO-CS with λ fixed at 0 and at 0.5 instead of the bandit, the two
-   runs × six seeds in one program (``Entry.together``, :func:`edocs_jax.multi.train_variants`);
+   runs × six seeds in one program (``Entry.together``, :func:`edocs_jax.train_variants`);
    so, on every task, are Vanilla ES and NSR-ES (:data:`ONE_PARENT`);
 3. Table 2: HalfCheetahFwdBwd and AntFwdBwd, every algorithm;
 4. Figure 3: Hopper, Walker2d, Ant, Humanoid, every algorithm but ME-ES (§4.3);
@@ -102,7 +102,7 @@ class Entry:
     variant: tuple[tuple[str, Any], ...] = ()  # Config fields beyond the paper's (Table 5's fixed λ)
     figure: str = ""
     fraction: float = 1.0  # of the paper's budget; stated in every table that uses the run
-    # Entries of one env with the same name here run as one program (multi.train_variants:
+    # Entries of one env with the same name here run as one program (edocs_jax.train_variants:
     # they may differ only in data, Table 5's fixed λ), with one checkpoint; "" runs alone.
     together: str = ""
 
@@ -600,7 +600,7 @@ def run_entries(
 ) -> bool:
     """Runs (or resumes) one entry, or one group of entries as one program (``Entry.together``:
     ``train_variants``, one checkpoint), until it finishes or the deadline nears; True if it did."""
-    from edocs_jax.multi import train_seeds, train_variants
+    from edocs_jax.api import train_seeds, train_variants
 
     first = entries[0]
     name = first.key if len(entries) == 1 else f"{first.env}/{first.together} ({', '.join(e.label for e in entries)})"

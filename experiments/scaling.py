@@ -6,7 +6,7 @@
 For each env and device count N (counts above ``jax.device_count()`` are skipped), whole
 EDO-CS iterations run with ``Config.devices = N`` (:mod:`edocs_jax.sharding`: the K·2n
 perturbation rollouts of each generation split over N devices): the program of
-:func:`edocs_jax.train.make_chunk`, one iteration per compiled chunk, the loop state
+:func:`edocs_jax.program.make_chunk`, one iteration per compiled chunk, the loop state
 replicated on the mesh. Throughput is live env steps per second of an iteration (from
 ``LoopState.env_steps``), median of ``--reps`` iterations after the compiling one; it
 counts the T' generations' perturbation rollouts and the offspring's evaluation.

@@ -9,7 +9,7 @@
     python experiments/sweep.py --set sigma=0.02 'lambda_arms=(0.0, 0.5)'     # any Config fields
 
 One *run* is an (env, algorithm, hyper-parameter setting); its seeds are vmapped inside one
-compiled program (:func:`edocs_jax.multi.train_seeds`), so S seeds cost one compilation.
+compiled program (:func:`edocs_jax.train_seeds`), so S seeds cost one compilation.
 Every algorithm of :data:`edocs_jax.ALGORITHMS` is pure jnp and vmaps; ``--no-vmap-seeds``
 runs the seeds one after another instead (less memory).
 
@@ -55,11 +55,10 @@ import tyro
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 from edocs_jax import envs, presets  # noqa: E402
+from edocs_jax.api import train, train_seeds  # noqa: E402
 from edocs_jax.checkpoint import CheckpointError  # noqa: E402
 from edocs_jax.config import Config  # noqa: E402
-from edocs_jax.multi import train_seeds  # noqa: E402
 from edocs_jax.selection import ALGORITHMS, num_iterations  # noqa: E402
-from edocs_jax.train import train  # noqa: E402
 from experiments.common import (  # noqa: E402
     PAPER_SEEDS,
     comparable,

@@ -16,7 +16,7 @@ import pytest
 
 import edocs_jax as e
 from edocs_jax import envs
-from edocs_jax.multi import train_seeds
+from edocs_jax.api import train_seeds
 from edocs_jax.selection import ALGORITHMS
 
 TINY = dict(

@@ -9,7 +9,8 @@ import numpy as np
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from edocs_jax import archive as archive_lib
+from edocs_jax.containers import archive as archive_lib
+from edocs_jax.containers import novelty as novelty_lib
 
 
 class ReferenceArchive:
@@ -26,7 +27,7 @@ class ReferenceArchive:
             return False
         if self.entries:
             dists = [np.linalg.norm(np.asarray(e["descriptor"]) - descriptor) for e in self.entries]
-            # The oldest of equally near neighbours is compared, as in edocs_jax.archive.
+            # The oldest of equally near neighbours is compared, as in edocs_jax.containers.archive.
             nearest = min(range(len(dists)), key=lambda i: (dists[i], self.entries[i]["order"]))
             if dists[nearest] <= self.threshold:
                 if reward > self.entries[nearest]["reward"]:
@@ -145,7 +146,7 @@ def test_replacement_takes_a_new_order_and_full_archive_evicts_oldest():
     assert contents(archive) == [(2, 2), (3, 3)]
 
 
-novelty = jax.jit(archive_lib.novelty, static_argnums=3)
+novelty = jax.jit(novelty_lib.novelty, static_argnums=3)
 
 
 @settings(max_examples=30, deadline=None)
@@ -172,7 +173,7 @@ def numpy_novelty(point, archived, valid, k, exclude_self):
     return d[:k].mean() if len(d[:k]) else 0.0
 
 
-novelty_excluding_self = jax.jit(functools.partial(archive_lib.novelty, exclude_self=True), static_argnums=3)
+novelty_excluding_self = jax.jit(functools.partial(novelty_lib.novelty, exclude_self=True), static_argnums=3)
 
 
 @settings(max_examples=30, deadline=None)

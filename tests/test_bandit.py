@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from edocs_jax import bandit as bandit_lib
+from edocs_jax.bandits import ucb as bandit_lib
 
 
 def test_untried_arms_come_first():

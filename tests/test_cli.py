@@ -14,7 +14,7 @@ import pytest
 
 import edocs_jax.__main__ as cli
 from edocs_jax import Config, envs
-from edocs_jax.train import resolve
+from edocs_jax.program import resolve
 
 ROOT = Path(__file__).resolve().parents[1]
 # The tiny budget of tests/test_train.py (same shapes, so the compiled programs are shared).

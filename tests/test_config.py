@@ -56,7 +56,7 @@ def test_replace_validates():
 
 
 def test_defaults_are_valid_and_resolved_by_the_env():
-    from edocs_jax.train import build
+    from edocs_jax.program import build
 
     ctx, _ = build(Config())
     assert ctx.config.episode_length == 50

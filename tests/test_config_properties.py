@@ -18,8 +18,8 @@ from hypothesis import HealthCheck, given, settings
 
 from edocs_jax import Config
 from edocs_jax.loop import warm_up
+from edocs_jax.program import build, make_chunk
 from edocs_jax.selection import ALGORITHMS
-from edocs_jax.train import build, make_chunk
 
 TINY_ENVS = ("point_maze", "four_peaks")
 POSITIVE_INTS = ("num_generations", "generations_per_iteration", "num_selected", "candidates_per_cluster",

@@ -30,9 +30,10 @@ from test_algorithms import CASES, TINY, _id, run
 
 import edocs_jax as e
 from edocs_jax import envs, loop
-from edocs_jax.loop import Offspring
+from edocs_jax.containers import behaviour_log
+from edocs_jax.program import build
 from edocs_jax.selection import ALGORITHMS
-from edocs_jax.train import build
+from edocs_jax.state import Offspring
 
 
 @dataclasses.dataclass(frozen=True)
@@ -542,13 +543,12 @@ def test_the_observation_normaliser_is_updated_after_each_generations_rollouts_a
 
 
 def test_a_novelty_log_appends_in_order_and_past_its_capacity_overwrites_its_oldest_rows():
-    """``common.log_add``: finite rows appended in order; past the capacity (which the runs
+    """``behaviour_log.log_add``: finite rows appended in order; past the capacity (which the runs
     never reach, as the whole-run test checks) a ring over the oldest rows."""
-    from edocs_jax.selection import common
 
     rows = np.arange(14, dtype=np.float32).reshape(7, 2)
     keep = np.array([True, True, False, True, True, True, True])
-    log = jax.jit(common.log_add)(common.log_init(4, 2), jnp.asarray(rows), jnp.asarray(keep))
+    log = jax.jit(behaviour_log.log_add)(behaviour_log.log_init(4, 2), jnp.asarray(rows), jnp.asarray(keep))
     expected, count = np.zeros((4, 2), np.float32), 0
     for row, ok in zip(rows, keep):
         if ok:
@@ -557,6 +557,6 @@ def test_a_novelty_log_appends_in_order_and_past_its_capacity_overwrites_its_old
     assert int(log.count) == count == 6
     np.testing.assert_array_equal(log.descriptors, expected)  # rows 5, 6 over the oldest two, 0 and 1
     assert np.asarray(log.valid).all()
-    nan_row = jax.jit(common.log_add)(log, jnp.asarray([[np.nan, 1.0]]))  # the default keep: finite rows
+    nan_row = jax.jit(behaviour_log.log_add)(log, jnp.asarray([[np.nan, 1.0]]))  # the default keep: finite rows
     assert int(nan_row.count) == 6
     np.testing.assert_array_equal(nan_row.descriptors, expected)

@@ -1,4 +1,4 @@
-"""The one host loop behind ``train`` and ``train_seeds`` (``edocs_jax.train.drive``): the
+"""The one host loop behind ``train`` and ``train_seeds`` (``edocs_jax.driver.drive``): the
 same outputs for both, stopping (``on_chunk``, SIGINT, SIGTERM) with a checkpoint saved,
 and the command line's checkpoints in its results folder, Ctrl-C included.
 
@@ -7,7 +7,6 @@ session's persistent compilation cache (tests/conftest.py), which the command-li
 subprocess inherits.
 """
 
-import importlib
 import json
 import os
 import shlex
@@ -22,10 +21,9 @@ import pytest
 
 import edocs_jax
 import edocs_jax.__main__ as cli
-from edocs_jax import Config, checkpoint
-from edocs_jax.multi import RunInterrupted, train_seeds
-
-train_module = importlib.import_module("edocs_jax.train")  # the module: edocs_jax.train is the function
+from edocs_jax import Config, api, checkpoint, driver
+from edocs_jax.api import train_seeds
+from edocs_jax.driver import RunInterrupted
 
 ROOT = Path(__file__).resolve().parents[1]
 # tests/test_train.py's tiny run, 4 iterations in chunks of 2, and tests/test_algorithms.py's
@@ -101,7 +99,7 @@ def test_train_and_train_seeds_give_the_same_outputs(tmp_path, capfd):
 def test_the_progress_bar_of_seeds_shows_all_steps_the_best_seed_and_the_smallest_archive():
     latest = {"env_steps": np.array([10.0, 30.0]), "best_reward": np.array([np.nan, -2.0]),
               "archive_size": np.array([5, 3]), "iteration": np.array([4, 4])}
-    assert train_module.seeds_summary(latest) == {"env_steps": 40.0, "best_reward": -2.0, "archive_size": 3}
+    assert driver.seeds_summary(latest) == {"env_steps": 40.0, "best_reward": -2.0, "archive_size": 3}
 
 
 # -- stopping: on_chunk and signals -----------------------------------------------------------
@@ -172,7 +170,7 @@ def test_the_default_interval_saves_a_run_of_120_iterations_by_iteration_20():
     saved = []
     config, last = Config(), 0
     for done in range(config.log_every, 121, config.log_every):
-        if train_module.save_due(object(), config, last, done, 120):
+        if driver.save_due(object(), config, last, done, 120):
             saved.append(last := done)
     assert saved and saved[0] <= 20 and saved[-1] == 120
 
@@ -246,7 +244,7 @@ def interrupt_while_compiling(monkeypatch, how):
             time.sleep(1)  # the handler raises as soon as the signal is delivered
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(train_module, "start_run", start_run)
+    monkeypatch.setattr(driver, "start_run", start_run)
 
 
 @pytest.mark.parametrize("how,code", [("ctrl_c", 130), ("sigterm", 143)])
@@ -281,19 +279,18 @@ class Called(Exception):
 
 def test_overwrite_replaces_an_unfinished_runs_checkpoints(tmp_path, monkeypatch, capsys):
     from edocs_jax import envs
-    from edocs_jax.train import resolve
+    from edocs_jax.program import resolve
 
     argv = ["--results-dir", str(tmp_path), *FLAGS]
     _, config = cli.parse(argv)
     folder = cli.run_folder(tmp_path, resolve(config, envs.make("point_maze"))) / "checkpoints"
     (folder / "10").mkdir(parents=True)
     monkeypatch.setattr(checkpoint, "steps", lambda path: [10] if (Path(path) / "10").is_dir() else [])
-    train_module = sys.modules["edocs_jax.train"]  # the package's ``train`` attribute is the function
 
     def train(*args, **kwargs):
         raise Called
 
-    monkeypatch.setattr(train_module, "train", train)
+    monkeypatch.setattr(api, "train", train)
     with pytest.raises(SystemExit):
         cli.main(argv)
     assert "holds the checkpoints of an unfinished run" in capsys.readouterr().err and folder.is_dir()
@@ -310,7 +307,7 @@ def test_a_ctrl_c_dropped_inside_a_gc_callback_still_stops_the_compiling():
     import concurrent.futures
     import gc
 
-    from edocs_jax.train import CompileSignals, RunInterrupted
+    from edocs_jax.driver import CompileSignals, RunInterrupted
 
     previous = signal.getsignal(signal.SIGINT)
     fired = []

@@ -356,7 +356,7 @@ def test_paper_preset_errors():
 def test_save_replays(tmp_path):
     from types import SimpleNamespace
 
-    from edocs_jax import archive as archive_lib
+    from edocs_jax.containers import archive as archive_lib
     from edocs_jax.replay import best_slots, save_replays
 
     config = Config.paper("antwall", episode_length=5, num_pairs=2)

@@ -176,7 +176,7 @@ def test_a_group_runs_as_one_program_and_equals_its_runs_alone(tmp_path):
 
 
 def test_the_plan_runs_each_tasks_one_parent_pair_as_one_program(tmp_path):
-    from edocs_jax.multi import check_variants, program_algorithm
+    from edocs_jax.api import check_variants, program_algorithm
 
     envs_with_pair = {e.env for e in paper.PLAN if e.algo in paper.ONE_PARENT}
     assert {"antwall", "halfcheetah_fwdbwd", "hopper"} <= envs_with_pair

@@ -127,7 +127,7 @@ def edocs_steps():
     """EDO-CS on the point maze, iteration by iteration from the warm-up: (archive before,
     metrics row, archive after) of each of 4 iterations."""
     from edocs_jax.loop import iteration, warm_up
-    from edocs_jax.train import build
+    from edocs_jax.program import build
 
     ctx, algorithm = build(Config(**TINY))
     step = jax.jit(lambda s: iteration(ctx, algorithm, s))
@@ -166,7 +166,7 @@ def test_edocs_reports_the_clusters_its_selection_used(edocs_steps):
     best policy first, then one from each of other clusters. An algorithm that does not
     cluster reports none."""
     from edocs_jax.loop import warm_up
-    from edocs_jax.train import build
+    from edocs_jax.program import build
 
     for before, row, _ in edocs_steps:
         labels, selected = np.asarray(row["cluster_labels"]), np.asarray(row["selected"])
@@ -221,7 +221,7 @@ def test_figure_4_snapshots_hold_the_clusters_the_run_itself_used(tmp_path):
 def test_the_grid_figures_are_of_the_final_state_behaviour_only():
     """The grid divides the final positions' bounds: a run of the action characterization on a
     task with a grid reports no coverage or QD-score (its goal still counts)."""
-    from edocs_jax.archive import init
+    from edocs_jax.containers.archive import init
     from edocs_jax.loop import quality_diversity
 
     spec = envs.task_spec(envs.make("point_maze"))

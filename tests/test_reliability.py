@@ -28,7 +28,7 @@ import edocs_jax
 from edocs_jax import Config, checkpoint, envs, es
 from edocs_jax.checkpoint import CheckpointError
 from edocs_jax.metrics import ProgressBar
-from edocs_jax.train import build
+from edocs_jax.program import build
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY = dict(num_generations=120, generations_per_iteration=5, num_pairs=8, archive_size=8, novelty_k=3,
@@ -561,8 +561,7 @@ class Called(Exception):
 @pytest.mark.parametrize("flags,resume", [([], False), (["--resume"], True), (["--auto-resume"], "auto")])
 def test_the_command_line_resumes_and_streams_metrics(monkeypatch, tmp_path, flags, resume):
     import edocs_jax.__main__ as cli
-
-    train_module = sys.modules["edocs_jax.train"]  # the package's ``train`` attribute is the function
+    from edocs_jax import api
 
     seen = {}
 
@@ -570,7 +569,7 @@ def test_the_command_line_resumes_and_streams_metrics(monkeypatch, tmp_path, fla
         seen.update(config=config, resume=resume)
         raise Called
 
-    monkeypatch.setattr(train_module, "train", fake_train)
+    monkeypatch.setattr(api, "train", fake_train)
     if resume:  # --resume needs a checkpoint to find; a fresh run, an empty folder
         monkeypatch.setattr(checkpoint, "steps", lambda folder: [10])
     with pytest.raises(Called):
@@ -589,13 +588,13 @@ SEEDS = (0, 3)
 
 @pytest.fixture(scope="module")
 def seeds_reference():
-    from edocs_jax.multi import train_seeds
+    from edocs_jax.api import train_seeds
 
     return train_seeds(Config(**TINY), SEEDS, env=ENV)
 
 
 def test_train_seeds_resumes_bit_for_bit_from_its_checkpoint(seeds_reference, tmp_path):
-    from edocs_jax.multi import train_seeds
+    from edocs_jax.api import train_seeds
 
     config = Config(**TINY, checkpoint_dir=str(tmp_path / "ck"), checkpoint_every=4, checkpoint_keep=5)
     full = train_seeds(config, SEEDS, env=ENV)
@@ -613,7 +612,7 @@ def test_train_seeds_resumes_bit_for_bit_from_its_checkpoint(seeds_reference, tm
 
 
 def test_train_seeds_refuses_other_seeds_a_full_folder_and_a_single_run_checkpoint(tmp_path):
-    from edocs_jax.multi import train_seeds
+    from edocs_jax.api import train_seeds
 
     config = Config(**TINY, checkpoint_dir=str(tmp_path / "ck"), checkpoint_every=4)
     train_seeds(config, SEEDS, env=ENV)

@@ -20,9 +20,11 @@ from sklearn.metrics import adjusted_rand_score
 from sklearn.metrics.pairwise import rbf_kernel
 
 import edocs_jax as e
-from edocs_jax import archive as archive_lib
-from edocs_jax import bandit as bandit_lib
 from edocs_jax import clustering, es
+from edocs_jax.bandits import thompson
+from edocs_jax.bandits import ucb as bandit_lib
+from edocs_jax.containers import archive as archive_lib
+from edocs_jax.containers import behaviour_log
 from edocs_jax.selection import common, dos, dvd_es, edocs, me_es, nsr_es, qd_rl
 
 REGIONS = np.array([[0.5, -0.5], [-0.5, -0.5], [-0.5, 0.5], [0.5, 0.5]])  # lower right first
@@ -149,7 +151,7 @@ def test_nsga2_fronts_and_crowding_match_a_brute_force():
 def test_nsr_es_selection_frequencies_follow_novelty():
     agents = np.array([[0.0, 0.0], [0.3, 0.0], [0.0, 0.7], [1.0, 1.0]], np.float32)
     others = np.array([[0.1, 0.0], [0.0, 0.1], [0.2, 0.2], [0.5, 0.5]], np.float32)
-    log = common.log_add(common.log_init(12, 2), jnp.asarray(np.concatenate([agents, others])))
+    log = behaviour_log.log_add(behaviour_log.log_init(12, 2), jnp.asarray(np.concatenate([agents, others])))
     population = common.Population(jnp.zeros((4, 3)), None, jnp.zeros(4), jnp.asarray(agents))
     algo = nsr_es.NSRState(population, log, nsr_es.RunData(jnp.float32(0.5), jnp.int32(4)))
     ctx = make_ctx(novelty_k=3)
@@ -184,7 +186,7 @@ def test_me_es_alternates_between_quality_and_novelty():
     valid[[2, 9]] = False
     archive = make_archive(rewards, descriptors, valid)
     log_rows = np.concatenate([descriptors[valid], rng.uniform(-1, 1, size=(5, 2)).astype(np.float32)])
-    log = common.log_add(common.log_init(40, 2), jnp.asarray(log_rows))
+    log = behaviour_log.log_add(behaviour_log.log_init(40, 2), jnp.asarray(log_rows))
     ctx = make_ctx(num_selected=3, novelty_k=4, archive_size=16)
     novelty = numpy_novelty(descriptors, log_rows, 4, exclude_self=True)
     best_quality = set(np.argsort(-np.where(valid, rewards, -np.inf))[:3].tolist())
@@ -256,7 +258,7 @@ def test_dvd_es_reproduction_steps_along_the_normalised_population_gradient():
     import optax
 
     from edocs_jax.loop import reproduce, warm_up
-    from edocs_jax.train import build
+    from edocs_jax.program import build
 
     config = e.Config(
         algo="dvd_es", num_selected=3, archive_size=6, novelty_k=2, num_pairs=4, generations_per_iteration=1,
@@ -279,13 +281,13 @@ def test_dvd_es_reproduction_steps_along_the_normalised_population_gradient():
 
 
 def test_dvd_bandit_rewards_an_arm_that_beats_the_recent_best():
-    bandit = dvd_es.bandit_init(jnp.asarray([0.0, 0.5]), jnp.asarray(1.0))
-    bandit = dvd_es.bandit_update(bandit, jnp.asarray(1), jnp.asarray(2.0))  # improved: 1
-    bandit = dvd_es.bandit_update(bandit, jnp.asarray(0), jnp.asarray(1.5))  # below 2.0: 0
-    a, b = dvd_es.posteriors(bandit)
+    bandit = thompson.init(jnp.asarray([0.0, 0.5]), jnp.asarray(1.0))
+    bandit = thompson.update(bandit, jnp.asarray(1), jnp.asarray(2.0))  # improved: 1
+    bandit = thompson.update(bandit, jnp.asarray(0), jnp.asarray(1.5))  # below 2.0: 0
+    a, b = thompson.posteriors(bandit)
     np.testing.assert_allclose(a, [1.0, 2.0])
     np.testing.assert_allclose(b, [2.0, 1.0])
-    assert int(dvd_es.bandit_draw(dvd_es.bandit_init(jnp.asarray([0.0, 0.5]), 0.0), jax.random.key(0))) == 0
+    assert int(thompson.draw(thompson.init(jnp.asarray([0.0, 0.5]), 0.0), jax.random.key(0))) == 0
 
 
 # -- EDO-DOS: the GA finds the optimum of a small instance ----------------------------

@@ -20,7 +20,7 @@ import pytest
 from result_script import run_result_script
 
 from edocs_jax import Config, sharding
-from edocs_jax.train import build
+from edocs_jax.program import build
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -82,7 +82,7 @@ def test_devices_may_change_on_resume():
 
     from edocs_jax import Config
     from edocs_jax.checkpoint import differences, run_signature
-    from edocs_jax.train import build
+    from edocs_jax.program import build
 
     ctx, _ = build(Config(quiet=True))
     saved = run_signature(ctx)
@@ -105,7 +105,7 @@ SCRIPT = textwrap.dedent(
     from edocs_jax import Config, loop, sharding
     from edocs_jax.policy import ObsStats
     from edocs_jax.rollout import run_episodes
-    from edocs_jax.train import build
+    from edocs_jax.program import build
 
     tiny = json.loads(sys.argv[1])
     tiny["hidden_sizes"] = tuple(tiny["hidden_sizes"])

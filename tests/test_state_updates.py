@@ -19,12 +19,15 @@ import numpy as np
 import pytest
 
 from edocs_jax import Config, es
-from edocs_jax import archive as archive_lib
-from edocs_jax import bandit as bandit_lib
+from edocs_jax.bandits import thompson
+from edocs_jax.bandits import ucb as bandit_lib
 from edocs_jax.config import bandit_arms
-from edocs_jax.loop import LoopState, Offspring, Selection, draw_behaviour_states, warm_up, zero_steps
+from edocs_jax.containers import archive as archive_lib
+from edocs_jax.containers import behaviour_log
+from edocs_jax.loop import draw_behaviour_states, warm_up
 from edocs_jax.policy import ObsStats
 from edocs_jax.selection import ALGORITHMS, common, cvt_es, dos, dvd_es, edocs, me_es, nsr_es, qd_rl, vanilla_es
+from edocs_jax.state import LoopState, Offspring, Selection, zero_steps
 
 P = 3  # parameters of a policy
 OPTIMIZER = es.make_optimizer(0.01)
@@ -314,7 +317,7 @@ def nsr_state(novelty_weight=0.5, agents=3):
     descriptors = jnp.asarray([[0.0, 0.0], [0.0, 0.0], [3.0, 4.0]])
     population = common.Population(jnp.arange(9.0).reshape(3, P), opt_states(3, 2), jnp.asarray([1.0, 2.0, 3.0]),
                                    descriptors)
-    log = common.log_add(common.log_init(6, 2), descriptors)
+    log = behaviour_log.log_add(behaviour_log.log_init(6, 2), descriptors)
     return nsr_es.NSRState(population, log, nsr_es.RunData(jnp.float32(novelty_weight), jnp.int32(agents)))
 
 
@@ -403,7 +406,7 @@ def test_cvt_es_selects_filled_cells_only_and_inserts_by_cell():
 
 def me_state(iteration=0, extra_log_rows=()):
     rows = jnp.concatenate([grid_scene().descriptors[:2], jnp.asarray(extra_log_rows, jnp.float32).reshape(-1, 2)])
-    log = common.log_add(common.log_init(8, 2), rows)
+    log = behaviour_log.log_add(behaviour_log.log_init(8, 2), rows)
     return make_state(grid_scene(), algo=me_es.MEState(CENTROIDS, log), iteration=iteration)
 
 
@@ -443,7 +446,7 @@ def test_me_es_select_never_takes_an_empty_cell_and_alternates_lambda():
 def dvd_state(draws=0, window=None):
     population = common.Population(jnp.arange(9.0).reshape(3, P), opt_states(3, 2), jnp.asarray([1.0, 2.0, 3.0]),
                                    jnp.asarray([[0.0, 0.0], [1.0, 1.0], [2.0, 2.0]]))
-    bandit = dvd_es.bandit_init(jnp.asarray([0.0, 0.5]), jnp.asarray(2.0))
+    bandit = thompson.init(jnp.asarray([0.0, 0.5]), jnp.asarray(2.0))
     bandit = bandit.replace(draws=jnp.asarray(draws, jnp.int32))
     if window is not None:
         arms, feedback = window
@@ -465,7 +468,7 @@ def test_dvd_es_select_takes_every_agent_with_its_adam_state_and_one_arm():
     # Past the random iterations, 40 successes of arm 1 and 10 failures of arm 0: Thompson
     # draws arm 1 (Beta(41, 1) against Beta(1, 11)).
     window = ([1] * 40 + [0] * 10, [1.0] * 40 + [0.0] * 10)
-    state = dvd_state(draws=dvd_es.RANDOM_ITERATIONS + 1, window=window)
+    state = dvd_state(draws=thompson.RANDOM_ITERATIONS + 1, window=window)
     select = jax.jit(lambda s, key: dvd_es.select(ctx, s, key))
     for seed in range(3):
         selection = select(state, jax.random.key(seed))
@@ -526,7 +529,7 @@ def test_qd_rl_select_takes_the_pareto_front_and_update_inserts():
 def warm_ups():
     """The warm-up of one seed under a threshold so small that every random policy is novel,
     and one so large that none is: the same l = 6 policies, evaluated alike."""
-    from edocs_jax.train import build
+    from edocs_jax.program import build
 
     def run(threshold):
         config = Config(num_selected=2, archive_size=6, generations_per_iteration=2, num_generations=8,

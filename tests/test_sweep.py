@@ -100,8 +100,8 @@ def test_seeds_run_a_budget_that_no_chunk_length_divides_with_nothing_computed_p
     predicate is not batched over the seeds (under vmap it would run both branches)."""
     import jax
 
-    from edocs_jax.multi import train_seeds
-    from edocs_jax.train import build, make_chunk
+    from edocs_jax.api import train_seeds
+    from edocs_jax.program import build, make_chunk
 
     tiny = dict(num_generations=105, generations_per_iteration=5, num_pairs=8, archive_size=8, novelty_k=3,
                 num_selected=3, episode_length=20, hidden_sizes=(8,), quiet=True)
@@ -127,9 +127,7 @@ class Killed(Exception):
 
 @pytest.mark.slow  # CI runs it (.ci/run)
 def test_a_killed_run_continues_from_its_checkpoint_with_the_same_result(tmp_path, monkeypatch, capsys):
-    from edocs_jax import checkpoint
-
-    train_module = importlib.import_module("edocs_jax.train")  # the module, not the function
+    from edocs_jax import checkpoint, driver
 
     # The quick sweep's budget at tiny shapes: what is tested is the checkpointing, not the maze.
     tiny = ("hidden_sizes=(8,)", "archive_size=8", "novelty_k=3", "episode_length=20", "num_pairs=8")
@@ -139,7 +137,7 @@ def test_a_killed_run_continues_from_its_checkpoint_with_the_same_result(tmp_pat
     s = dataclasses.replace(plain, results_dir=tmp_path / "ck", checkpoint_every=2)
     config = sweep.config_of(s, run)
     assert config.checkpoint_every == 2 and sweep.comparable(config) == reference["config"]
-    real_save = train_module.save_checkpoint
+    real_save = driver.save_checkpoint
 
     def save_then_die(*args):
         saved = real_save(*args)
@@ -147,7 +145,7 @@ def test_a_killed_run_continues_from_its_checkpoint_with_the_same_result(tmp_pat
             raise Killed
         return saved
 
-    monkeypatch.setattr(train_module, "save_checkpoint", save_then_die)
+    monkeypatch.setattr(driver, "save_checkpoint", save_then_die)
     with pytest.raises(Killed):
         sweep.run_one(s, run)
     monkeypatch.undo()
@@ -159,7 +157,7 @@ def test_a_killed_run_continues_from_its_checkpoint_with_the_same_result(tmp_pat
     assert json.loads(result.read_text())["metrics"] == reference["metrics"]
     # A killed run of other seeds is not resumed: the run starts afresh.
     other = dataclasses.replace(s, seeds=(0, 2))
-    monkeypatch.setattr(train_module, "save_checkpoint", save_then_die)
+    monkeypatch.setattr(driver, "save_checkpoint", save_then_die)
     with pytest.raises(Killed):
         sweep.run_one(other, run)
     monkeypatch.undo()

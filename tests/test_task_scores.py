@@ -6,8 +6,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from edocs_jax import archive as archive_lib
 from edocs_jax import checkpoint, envs
+from edocs_jax.containers import archive as archive_lib
 from edocs_jax.envs.base import EpisodeMetric
 from edocs_jax.loop import task_scores
 

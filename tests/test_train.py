@@ -64,8 +64,8 @@ def test_train_returns_the_documented_result():
     )
     # README's roll-out of the best policy: one episode from another reset key ends near the
     # behaviour the archive holds for it (the point maze's start moves a little with the key).
+    from edocs_jax.program import build
     from edocs_jax.rollout import run_episodes
-    from edocs_jax.train import build
 
     ctx, _ = build(result.config)
     episode = run_episodes(ctx.env, ctx.policy, result.best_params[None], result.state.obs_stats,
@@ -179,7 +179,7 @@ class OwnMaze:
 
 
 def test_runs_are_labelled_by_the_env_used_and_a_missing_threshold_is_not_guessed():
-    from edocs_jax.train import resolve
+    from edocs_jax.program import resolve
 
     assert resolve(Config(), envs.make("four_peaks")).env == "four_peaks"  # not the default "point_maze"
     with pytest.raises(ValueError, match="Config.insert_threshold = None is invalid for this env") as error:
@@ -354,7 +354,7 @@ MAZE_SEEDS = list(range(8))
 MAZE_RUN = """
 import json, sys
 from edocs_jax import Config
-from edocs_jax.multi import train_seeds
+from edocs_jax.api import train_seeds
 budget, seeds, algo = json.loads(sys.argv[1])
 runs = train_seeds(Config(algo=algo, **budget), seeds)
 print("RESULT " + json.dumps({"episodes": runs.metrics["episodes"][:, -1].tolist(),
@@ -392,7 +392,7 @@ def test_vanilla_es_stays_trapped_in_the_deceptive_maze_in_most_seeds(tmp_path):
 
 
 def test_step_counter_is_exact_past_float32_and_int32_limits():
-    from edocs_jax.loop import add_steps, total_steps, zero_steps
+    from edocs_jax.state import add_steps, total_steps, zero_steps
 
     counter = zero_steps()
     for _ in range(3):  # 3 x (2^31 - 2^24 - 1) steps: beyond int32, and odd counts
@@ -405,21 +405,18 @@ def test_step_counter_is_exact_past_float32_and_int32_limits():
 def test_a_chunk_traces_its_iteration_once(monkeypatch):
     """The skipped iterations' metric shapes come from the scan body's own trace: tracing an
     MJX iteration is most of the time before compiling, so a second trace would double it."""
-    import importlib
-
+    from edocs_jax import program
     from edocs_jax.loop import warm_up
 
-    train_lib = importlib.import_module("edocs_jax.train")  # the module; edocs_jax.train is the function
-
-    traced, iteration = [], train_lib.iteration
+    traced, iteration = [], program.iteration
 
     def counting(ctx, algorithm, state):
         traced.append(1)
         return iteration(ctx, algorithm, state)
 
-    ctx, algorithm = train_lib.build(Config(**{**TINY, "log_every": 3}))
-    monkeypatch.setattr(train_lib, "iteration", counting)
+    ctx, algorithm = program.build(Config(**{**TINY, "log_every": 3}))
+    monkeypatch.setattr(program, "iteration", counting)
     state = jax.eval_shape(lambda key: warm_up(ctx, algorithm, key), jax.random.key(0))
-    _, metrics = jax.eval_shape(train_lib.make_chunk(ctx, algorithm), state)
+    _, metrics = jax.eval_shape(program.make_chunk(ctx, algorithm), state)
     assert len(traced) == 1
     assert metrics["best_reward"].shape == (3,)  # one row per iteration of the chunk

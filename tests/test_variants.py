@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from edocs_jax import Config
+from edocs_jax.api import train_seeds, train_variants
 from edocs_jax.config import bandit_arms
-from edocs_jax.multi import train_seeds, train_variants
 
 TINY = dict(num_generations=24, generations_per_iteration=2, num_selected=2, archive_size=6, novelty_k=2,
             num_pairs=3, episode_length=10, hidden_sizes=(4,), kmeans_steps=3, kmeans_restarts=1, quiet=True)

@@ -13,7 +13,7 @@ import pytest
 import edocs_jax
 from edocs_jax import Config, envs
 from edocs_jax.envs import warp
-from edocs_jax.train import make_env
+from edocs_jax.program import make_env
 
 
 def test_missing_warp_lang_is_a_clear_error_naming_the_extra(monkeypatch):

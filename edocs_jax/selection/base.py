@@ -19,7 +19,7 @@ An :class:`Algorithm` is a NamedTuple of small pure functions, in the manner of 
   algorithms (CVT-ES, ME-ES) keep their grid in the archive's slots and insert by cell.
 - ``run_data(config)``: what sets one run of this program apart as data of its state (a
   pytree of arrays), or None for nothing; ``init`` then takes it as a fifth argument, so
-  that ``edocs_jax.multi.train_variants`` can vmap runs with different data in one program.
+  that ``edocs_jax.train_variants`` can vmap runs with different data in one program.
 - ``hosts``: the names of other algorithms that are this one with other ``run_data`` (NSR-ES
   hosts Vanilla ES: novelty weight 0, one agent), whose runs can share its program.
 

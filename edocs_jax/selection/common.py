@@ -8,7 +8,7 @@
   capacity is static (the run's number of iterations is known before it starts), so it
   never has to drop one.
 - grids (CVT-ES, ME-ES): a MAP-Elites container kept in the slots of the loop's
-  :class:`~edocs_jax.archive.Archive`, slot i holding the elite of cell i; a behaviour
+  :class:`~edocs_jax.containers.archive.Archive`, slot i holding the elite of cell i; a behaviour
   belongs to the cell of its nearest centroid (a Voronoi cell; for the regular grid of
   ME-ES the centroids are the cell centres, so this is the usual grid cell, with points
   outside the bounds going to the nearest border cell).
@@ -22,9 +22,9 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from edocs_jax.archive import Archive, write_slot
-from edocs_jax.kmeans import squared_distances
-from edocs_jax.loop import Context, LoopState, Offspring, Selection
+from edocs_jax.containers import grid
+from edocs_jax.containers.archive import Archive
+from edocs_jax.state import Context, LoopState, Offspring, Selection
 
 
 @flax.struct.dataclass
@@ -112,43 +112,6 @@ def archive_selection(
 # -- novelty archives ------------------------------------------------------------------
 
 
-@flax.struct.dataclass
-class BehaviourLog:
-    """Every behaviour added so far, in order (a novelty archive of fixed capacity)."""
-
-    descriptors: jax.Array  # (C, d)
-    count: jax.Array  # () int: rows written
-
-    @property
-    def valid(self) -> jax.Array:
-        capacity = self.descriptors.shape[0]
-        return jnp.arange(capacity) < jnp.minimum(self.count, capacity)
-
-
-def log_init(capacity: int, descriptor_size: int) -> BehaviourLog:
-    return BehaviourLog(jnp.zeros((capacity, descriptor_size)), jnp.zeros((), jnp.int32))
-
-
-def log_add(log: BehaviourLog, descriptors: jax.Array, keep: jax.Array | None = None) -> BehaviourLog:
-    """Appends the rows of ``descriptors`` where ``keep`` (default: finite rows).
-
-    Past capacity the oldest rows are overwritten (a ring), which the algorithms here
-    never reach: they size the log for the whole run.
-    """
-    if keep is None:
-        keep = jnp.all(jnp.isfinite(descriptors), axis=-1)
-    capacity = log.descriptors.shape[0]
-
-    def add(log, row):
-        descriptor, ok = row
-        slot = log.count % capacity
-        stored = log.descriptors.at[slot].set(jnp.where(ok, descriptor, log.descriptors[slot]))
-        return BehaviourLog(stored, log.count + ok.astype(jnp.int32)), None
-
-    log, _ = jax.lax.scan(add, log, (descriptors, keep))
-    return log
-
-
 def top_k_valid(scores: jax.Array, valid: jax.Array, k: int) -> jax.Array:
     """(k,) indices of the k best valid ``scores``, best first. With fewer than k valid
     entries the valid ones are repeated in order (at least one must be valid)."""
@@ -184,26 +147,6 @@ def behaviour_bounds(ctx: Context, algorithm: str) -> tuple[jax.Array, jax.Array
     return low, high
 
 
-def cells_of(descriptors: jax.Array, centroids: jax.Array) -> jax.Array:
-    """(n,) the cell (nearest centroid) of each behaviour."""
-    return jnp.argmin(squared_distances(descriptors, centroids), axis=1)
-
-
-def grid_insert(archive: Archive, centroids: jax.Array, policies: Offspring) -> Archive:
-    """MAP-Elites insertion, in order: a policy takes its cell if the cell is empty or
-    holds a lower reward; non-finite policies are dropped."""
-
-    def one(archive, candidate):
-        params, reward, descriptor, extras = candidate
-        finite = jnp.isfinite(reward) & jnp.all(jnp.isfinite(descriptor)) & jnp.all(jnp.isfinite(params))
-        cell = cells_of(jnp.where(finite, descriptor, 0.0)[None], centroids)[0]
-        accepted = finite & (~archive.valid[cell] | (reward > archive.rewards[cell]))
-        return write_slot(archive, cell, accepted, params, reward, descriptor, extras), None
-
-    archive, _ = jax.lax.scan(one, archive, (policies.params, policies.rewards, policies.descriptors, policies.extras))
-    return archive
-
-
 def grid_insert_hook(ctx: Context, state: LoopState, policies: Offspring) -> LoopState:
     """``Algorithm.insert`` for algorithms whose state has ``centroids``."""
-    return state.replace(archive=grid_insert(state.archive, state.algo.centroids, policies))
+    return state.replace(archive=grid.grid_insert(state.archive, state.algo.centroids, policies))

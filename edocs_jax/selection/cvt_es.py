@@ -29,9 +29,9 @@ import jax
 import jax.numpy as jnp
 
 from edocs_jax.kmeans import kmeans
-from edocs_jax.loop import Context, LoopState, Offspring, Selection
 from edocs_jax.selection import common
 from edocs_jax.selection.base import Algorithm
+from edocs_jax.state import Context, LoopState, Offspring, Selection
 
 CVT_SAMPLES_PER_CELL = 100
 DIVERSITY_WEIGHT = 0.5  # λ of Eq. (2) for every offspring

@@ -11,7 +11,7 @@ always reproduced.
 
 λ (§3.4): each selected policy's λ is an arm of the UCB bandit (Eq. 7); after the update
 the bandit gets each policy's reward gain over its parent, scaled by the archive's reward
-spread (``edocs_jax.bandit.scale_gains``).
+spread (``edocs_jax.bandits.ucb.scale_gains``).
 
 Ablations (Appendix A.2): ``Config.clustering`` swaps K-means for Ward, spectral or BIRCH
 (Figure 5, ``edocs_jax.clustering``); ``Config.fixed_lambda`` gives every selected policy
@@ -25,12 +25,13 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from edocs_jax import archive as archive_lib
-from edocs_jax import bandit as bandit_lib
+from edocs_jax.bandits import ucb as bandit_lib
 from edocs_jax.clustering import cluster
-from edocs_jax.loop import Context, LoopState, Offspring, Selection, insert_archive
+from edocs_jax.containers import archive as archive_lib
+from edocs_jax.loop import insert_archive
 from edocs_jax.selection import common
 from edocs_jax.selection.base import Algorithm
+from edocs_jax.state import Context, LoopState, Offspring, Selection
 
 
 def clustering_selection(

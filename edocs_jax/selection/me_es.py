@@ -37,16 +37,17 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from edocs_jax import archive as archive_lib
-from edocs_jax.loop import Context, LoopState, Offspring, Selection
+from edocs_jax.containers import behaviour_log
+from edocs_jax.containers import novelty as novelty_lib
 from edocs_jax.selection import common
 from edocs_jax.selection.base import Algorithm
+from edocs_jax.state import Context, LoopState, Offspring, Selection
 
 
 @flax.struct.dataclass
 class MEState:
     centroids: jax.Array  # (m^d, d) the grid's cell centres
-    novelty_archive: common.BehaviourLog
+    novelty_archive: behaviour_log.BehaviourLog
 
 
 def cells_per_dimension(capacity: int, dimensions: int) -> int:
@@ -78,8 +79,8 @@ def init(ctx: Context, state: LoopState, warm: Offspring, key: jax.Array) -> MES
             f"ME-ES suits low-dimensional behaviours (the paper leaves it out of the action-based tasks, §4.3)"
         )
     low, high = common.behaviour_bounds(ctx, "me_es")
-    log = common.log_init(config.archive_size + config.num_selected * ctx.num_iterations, d)
-    return MEState(grid_centres(low, high, m), common.log_add(log, warm.descriptors))
+    log = behaviour_log.log_init(config.archive_size + config.num_selected * ctx.num_iterations, d)
+    return MEState(grid_centres(low, high, m), behaviour_log.log_add(log, warm.descriptors))
 
 
 def is_explore(state: LoopState) -> jax.Array:
@@ -91,7 +92,7 @@ def select(ctx: Context, state: LoopState, key: jax.Array) -> Selection:
     archive, algo = state.archive, state.algo
     k = ctx.config.num_selected
     log = algo.novelty_archive
-    novelty = archive_lib.novelty(
+    novelty = novelty_lib.novelty(
         archive.descriptors, log.descriptors, log.valid, ctx.config.novelty_k, exclude_self=True
     )
     explore = is_explore(state)
@@ -100,16 +101,13 @@ def select(ctx: Context, state: LoopState, key: jax.Array) -> Selection:
     return common.archive_selection(ctx, archive, slots, jnp.full((k,), explore.astype(jnp.float32)))
 
 
-def diversity(ctx: Context, state: LoopState, selection: Selection, descriptors: jax.Array) -> jax.Array:
-    """Novelty of every perturbation against the novelty archive: (K, 2n, d) -> (K, 2n)."""
-    log = state.algo.novelty_archive
-    flat = descriptors.reshape(-1, descriptors.shape[-1])
-    return archive_lib.novelty(flat, log.descriptors, log.valid, ctx.config.novelty_k).reshape(descriptors.shape[:2])
+# Novelty of every perturbation against the novelty log, (K, 2n, d) -> (K, 2n).
+diversity = novelty_lib.novelty_against(lambda state: state.algo.novelty_archive)
 
 
 def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offspring) -> LoopState:
     algo = state.algo
-    log = common.log_add(algo.novelty_archive, offspring.descriptors, common.finite_offspring(offspring))
+    log = behaviour_log.log_add(algo.novelty_archive, offspring.descriptors, common.finite_offspring(offspring))
     state = state.replace(algo=algo.replace(novelty_archive=log))
     return common.grid_insert_hook(ctx, state, offspring)
 

@@ -17,7 +17,7 @@ ones) persists through the run, each with its own Adam state. Every iteration:
 
 Vanilla ES is the case w = 0 with one agent in play: the first agent, always selected, on
 reward alone. So the novelty weight and the agents in play are data of the state
-(:func:`run_data`), not of the program, and ``edocs_jax.multi.train_variants`` runs Vanilla
+(:func:`run_data`), not of the program, and ``edocs_jax.train_variants`` runs Vanilla
 ES's seeds beside NSR-ES's in this one program (the one-parent runs are latency-bound, so a
 wider batch of rollouts costs little more than one). Each such Vanilla ES run equals its run
 alone (``vanilla_es``'s own program), as ``tests/test_variants.py`` checks: its agent 0 is
@@ -39,10 +39,12 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from edocs_jax import archive as archive_lib
-from edocs_jax.loop import Context, LoopState, Offspring, Selection, insert_archive
+from edocs_jax.containers import behaviour_log
+from edocs_jax.containers import novelty as novelty_lib
+from edocs_jax.loop import insert_archive
 from edocs_jax.selection import common
 from edocs_jax.selection.base import Algorithm, one_parent
+from edocs_jax.state import Context, LoopState, Offspring, Selection
 
 NOVELTY_WEIGHT = 0.5  # w of NSR-ES: the reward and novelty ranks averaged
 
@@ -66,22 +68,22 @@ def run_data(config: Any) -> RunData:
 @flax.struct.dataclass
 class NSRState:
     population: common.Population  # the K agents
-    novelty_archive: common.BehaviourLog  # A
+    novelty_archive: behaviour_log.BehaviourLog  # A
     run: RunData
 
 
 def init(ctx: Context, state: LoopState, warm: Offspring, key: jax.Array, data: RunData) -> NSRState:
     k = ctx.config.num_selected
     population = common.population_from(ctx, warm, k)
-    log = common.log_init(k + ctx.num_iterations, ctx.descriptor_size)
-    return NSRState(population, common.log_add(log, population.descriptors), data)
+    log = behaviour_log.log_init(k + ctx.num_iterations, ctx.descriptor_size)
+    return NSRState(population, behaviour_log.log_add(log, population.descriptors), data)
 
 
 def selection_probabilities(ctx: Context, algo: NSRState) -> jax.Array:
     """(K,) P(m) ∝ novelty of agent m against the novelty archive, over the agents in play
     (uniform over them if all their novelties are 0; 0 for the others)."""
     log = algo.novelty_archive
-    novelty = archive_lib.novelty(
+    novelty = novelty_lib.novelty(
         algo.population.descriptors, log.descriptors, log.valid, ctx.config.novelty_k, exclude_self=True
     )
     in_play = jnp.arange(novelty.shape[0]) < algo.run.agents
@@ -98,18 +100,14 @@ def select(ctx: Context, state: LoopState, key: jax.Array) -> Selection:
     return common.population_selection(algo.population, agent, jnp.full((1,), algo.run.novelty_weight))
 
 
-def diversity(ctx: Context, state: LoopState, selection: Selection, descriptors: jax.Array) -> jax.Array:
-    """Novelty of every perturbation against the novelty archive: (1, 2n, d) -> (1, 2n)."""
-    log = state.algo.novelty_archive
-    flat = descriptors.reshape(-1, descriptors.shape[-1])
-    scores = archive_lib.novelty(flat, log.descriptors, log.valid, ctx.config.novelty_k)
-    return scores.reshape(descriptors.shape[:2])
+# Novelty of every perturbation against the novelty log, (1, 2n, d) -> (1, 2n).
+diversity = novelty_lib.novelty_against(lambda state: state.algo.novelty_archive)
 
 
 def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offspring) -> LoopState:
     algo = state.algo
     population = common.replace_agents(algo.population, selection.indices, offspring)
-    log = common.log_add(algo.novelty_archive, offspring.descriptors, common.finite_offspring(offspring))
+    log = behaviour_log.log_add(algo.novelty_archive, offspring.descriptors, common.finite_offspring(offspring))
     state = insert_archive(ctx, state, offspring)
     return state.replace(algo=NSRState(population, log, algo.run))
 

@@ -27,10 +27,11 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from edocs_jax import archive as archive_lib
-from edocs_jax.loop import Context, LoopState, Offspring, Selection, insert_archive
+from edocs_jax.containers import novelty as novelty_lib
+from edocs_jax.loop import insert_archive
 from edocs_jax.selection import common
 from edocs_jax.selection.base import Algorithm
+from edocs_jax.state import Context, LoopState, Offspring, Selection
 
 
 def nondominated_ranks(objectives: jax.Array, valid: jax.Array) -> jax.Array:
@@ -81,7 +82,7 @@ def pareto_selection(objectives: jax.Array, valid: jax.Array, k: int) -> jax.Arr
 def quality_diversity(ctx: Context, state: LoopState) -> jax.Array:
     """(l, 2) each archived policy's reward and its novelty among the other archived ones."""
     archive = state.archive
-    novelty = archive_lib.novelty(
+    novelty = novelty_lib.novelty(
         archive.descriptors, archive.descriptors, archive.valid, ctx.config.novelty_k, exclude_self=True
     )
     return jnp.stack([archive.rewards, novelty], axis=-1)

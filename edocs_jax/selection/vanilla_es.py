@@ -12,9 +12,10 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from edocs_jax.loop import Context, LoopState, Offspring, Selection, insert_archive
+from edocs_jax.loop import insert_archive
 from edocs_jax.selection import common
 from edocs_jax.selection.base import Algorithm, one_parent
+from edocs_jax.state import Context, LoopState, Offspring, Selection
 
 
 def init(ctx: Context, state: LoopState, warm: Offspring, key: jax.Array) -> common.Population:

@@ -1,27 +1,22 @@
-"""Many seeds in one compiled program: ``train_seeds(config, seeds)``.
+"""The public functions of a run: ``train``, ``train_seeds``, ``train_variants``.
 
-The run of :func:`edocs_jax.train` is a pure function of its PRNG key, so vmapping it
-over keys runs several seeds side by side for the price of one compilation (as
-PureJaxRL does): the warm-up (:func:`edocs_jax.loop.warm_up`) and the compiled chunk of
-iterations (:func:`edocs_jax.train.make_chunk`) are vmapped over the keys
-``jax.random.key(seed)``, the keys ``train`` itself uses. Seed i of the result therefore
-equals ``train(config.replace(seed=seeds[i]))`` up to floating-point reassociation in
-the batched kernels.
+- :func:`train` runs one config to its end and returns a :class:`TrainResult`: the final
+  archive, one metrics row per iteration, the final loop state, the resolved config.
+- :func:`train_seeds` runs one config for several seeds vmapped in one compiled program (as
+  PureJaxRL does): the warm-up and the chunk are vmapped over the keys
+  ``jax.random.key(seed)``, the keys ``train`` itself uses, so seed i of the result equals
+  ``train(config.replace(seed=seeds[i]))`` up to floating-point reassociation in the batched
+  kernels. Every seed runs the same number of iterations (the budget is static), so the
+  chunks stay in step; rollouts of all seeds share one vmap, which on an accelerator widens
+  the batch from K·2n episodes to seeds·K·2n, what fills it.
+- :func:`train_variants` runs configs that differ only in data (Table 5's fixed λ; Vanilla ES
+  beside NSR-ES) times several seeds in one program.
 
-Every seed runs the same number of iterations (the budget is static), so the chunks stay
-in step, and the chunk's skip of the iterations past the budget reads the first seed's count
-(:func:`edocs_jax.train.make_chunk` with ``seeds_axis``): a skipped iteration costs nothing,
-so a run's chunks are ``config.log_every`` long whatever its number of iterations. Rollouts of all
-seeds share one vmap: on an accelerator this widens the batch from K·2n episodes to
-seeds·K·2n, which is what fills it.
-
-Checkpoints (``Config.checkpoint_dir``) hold the stacked state of all seeds and their
-metrics, with the seeds in the run's signature, so ``train_seeds(..., resume=True)``
-continues a run of the same config and seeds (bit for bit on CPU) and refuses any other.
-
-Both run through the one host loop of every run, :func:`edocs_jax.train.drive`, as
-:func:`edocs_jax.train` does for one seed. :func:`train_variants` runs configs that differ
-only in data (Table 5's fixed λ) times the seeds in one program.
+All three run through the one host loop, :func:`edocs_jax.driver.drive`; checkpoints
+(``Config.checkpoint_dir``) hold the state of all the runs and their metrics, with the seeds
+(and each variant's arms and algorithm) in the run's signature, so a resume continues the
+same runs (bit for bit on the CPU) and refuses any other. A run stopped by SIGINT or SIGTERM
+raises :class:`~edocs_jax.driver.RunInterrupted` after saving its checkpoint.
 """
 
 from __future__ import annotations
@@ -34,15 +29,104 @@ import jax
 import numpy as np
 
 from edocs_jax import selection
-from edocs_jax.archive import Archive
 from edocs_jax.config import Config, bandit_arms
-from edocs_jax.loop import LoopState
-from edocs_jax.train import (  # the host loop of every run (edocs_jax.train.drive) and its pieces
-    RunInterrupted,
-    TrainResult,
-    drive,
-    seeds_signature,
-)
+from edocs_jax.containers.archive import Archive
+from edocs_jax.driver import drive
+from edocs_jax.state import LoopState
+
+# -- one run -----------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class TrainResult:
+    """What a run returns.
+
+    ``archive``: the final archive (``params`` l × P, ``rewards``, ``descriptors``,
+    ``valid``, ``order``), as NumPy arrays. ``metrics``: a dict of arrays with one row per
+    iteration. ``state``: the final loop state (device arrays). ``config``: the config
+    with the env's defaults filled in. ``resumed_from``: the iteration of the checkpoint
+    the run continued from (None for a run from the start). ``timings``: seconds to build,
+    warm up or restore, reach the compiled loop, run the first chunk and the loop, and save;
+    ``host_gap_s``: the loop's seconds between a chunk's end and the next chunk's dispatch,
+    when the device waits for the host.
+    """
+
+    archive: Archive
+    metrics: dict[str, np.ndarray]
+    state: LoopState
+    config: Config
+    timings: dict[str, float]
+    resumed_from: int | None = None
+    finished: bool = True  # False when ``on_chunk`` stopped the run before its budget
+
+    @property
+    def best_params(self) -> np.ndarray:
+        """Flat parameters of the best archived policy."""
+        rewards = np.where(self.archive.valid, self.archive.rewards, -np.inf)
+        return np.asarray(self.archive.params[int(np.argmax(rewards))])
+
+    def __repr__(self) -> str:
+        """A short summary, not the arrays: algorithm, env, seed, iterations, best reward,
+        archive fill, and where the run saved its checkpoints and metrics."""
+        return f"TrainResult({summary(self.config, self.metrics, np.asarray(self.archive.valid), self.resumed_from)})"
+
+def summary(config: Config, metrics: dict[str, np.ndarray], valid: np.ndarray, resumed_from: int | None) -> str:
+    """What :meth:`TrainResult.__repr__` shows, from a run's config, metrics rows and archive mask."""
+    best = metrics.get("best_reward")
+    done = 0 if best is None else len(best)
+    total = selection.num_iterations(selection.get(config.algo), config)
+    parts = [f"algo={config.algo!r}, env={config.env!r}, seed={config.seed}", f"iterations={done} of {total}"]
+    if done:
+        parts.append(f"best_reward={float(np.asarray(best)[-1]):.4g}")
+    parts.append(f"archive={int(np.sum(valid))} of {np.size(valid)} slots filled")
+    if resumed_from is not None:
+        parts.append(f"resumed_from={resumed_from}")
+    saved = [f"{name}={getattr(config, name)!r}" for name in ("checkpoint_dir", "metrics_path", "tensorboard_dir")
+             if getattr(config, name) is not None]
+    parts.append(", ".join(saved) if saved else "not saved (edocs_jax.report.write_results saves it)")
+    return ", ".join(parts)
+
+def train(
+    config: Config,
+    env: Any = None,
+    resume: bool | Literal["auto"] = False,
+    *,
+    progress: Callable[[dict], None] | None = None,
+    on_chunk: Callable[[int, LoopState], bool | None] | None = None,
+) -> TrainResult:
+    """Runs ``config`` to the end and returns the archive, per-iteration metrics and state.
+
+    ``env``: any Brax env following the contract of :mod:`edocs_jax.envs.base`; it replaces the one
+    named by ``config.env``. ``resume``: with ``config.checkpoint_dir`` set, True continues
+    from the latest checkpoint there (a missing one is an error), "auto" continues if there
+    is one and starts afresh otherwise (for jobs that are restarted after preemption), and
+    False starts afresh (an error if the folder already holds checkpoints, which a fresh run
+    would mix with its own). A resumed run equals the uninterrupted one; see
+    :mod:`edocs_jax.checkpoint` for what is saved and which config fields may differ.
+    ``progress``: called on the host after every chunk with the latest metrics row (the
+    command line's progress bar uses it). ``on_chunk(done, state)``: called after every
+    chunk with the iterations done and the loop state (to read during the call: the next
+    chunk takes its buffers); True stops the run there, saved (with ``checkpoint_dir``), and
+    the result holds the iterations done (``finished`` False).
+
+    Outputs between chunks, in this order: the checkpoint (every ``checkpoint_every``
+    iterations, on a stop, and at the end), a line per iteration to ``config.metrics_path``
+    (JSONL, appended and flushed, so a crash leaves whole lines), TensorBoard scalars when
+    ``config.tensorboard_dir`` is set, the progress bar unless ``config.quiet``, and
+    ``progress``. With a checkpoint folder, SIGINT (Ctrl-C) or SIGTERM ends the run after
+    the chunk that is running, saves it, and raises
+    :class:`~RunInterrupted`; ``resume=True`` continues it.
+
+    This is the one-seed case of the host loop of :func:`edocs_jax.train_seeds`
+    (:func:`drive`), on the un-vmapped program.
+    """
+
+    run = drive(config, env, resume, None, on_chunk=on_chunk, progress=progress)
+    return TrainResult(archive=jax.device_get(run.state.archive), metrics=run.metrics, **run.outcome())
+
+
+
+# -- seeds side by side ------------------------------------------------------------------------
 
 
 @dataclasses.dataclass
@@ -68,7 +152,7 @@ class SeedsResult:
         return len(self.seeds)
 
     def run(self, i: int) -> TrainResult:
-        """Seed ``seeds[i]``'s run as a :class:`~edocs_jax.train.TrainResult`."""
+        """Seed ``seeds[i]``'s run as a :class:`~edocs_jax.api.TrainResult`."""
         pick = lambda x: x[i]  # noqa: E731
         return TrainResult(
             archive=jax.tree.map(pick, self.archive),
@@ -79,7 +163,6 @@ class SeedsResult:
             resumed_from=self.resumed_from,
             finished=self.finished,
         )
-
 
 def train_seeds(
     config: Config,
@@ -127,6 +210,7 @@ def train_seeds(
     )
 
 
+
 # -- runs that differ only in data, in one program ----------------------------------------------
 
 VARIANT_FIELDS = ("fixed_lambda",)
@@ -134,7 +218,6 @@ VARIANT_FIELDS = ("fixed_lambda",)
 loop state (``fixed_lambda``: the bandit's arms, ``edocs_jax.config.bandit_arms``), not of
 the compiled program. ``algo`` may differ too where one algorithm's program hosts the others
 (``Algorithm.hosts``: NSR-ES's runs Vanilla ES), :func:`program_algorithm`."""
-
 
 def program_algorithm(configs: Sequence[Config]) -> str:
     """The algorithm whose program runs every config: their one ``algo``, or the one among
@@ -148,7 +231,6 @@ def program_algorithm(configs: Sequence[Config]) -> str:
         f"train_variants: {', '.join(algos)} cannot run in one program; algorithms that can: "
         f"{'; '.join(shared) or 'none'} (run the others separately)"
     )
-
 
 def check_variants(configs: Sequence[Config]) -> str:
     """Refuses configs that differ in anything but :data:`VARIANT_FIELDS` and a hosted
@@ -174,7 +256,6 @@ def check_variants(configs: Sequence[Config]) -> str:
             "and folders are per seed, and seeds repeat across the configs); set both to None and read the results"
         )
     return host
-
 
 def train_variants(
     configs: Sequence[Config],
@@ -237,11 +318,12 @@ def train_variants(
 
 __all__ = [
     "VARIANT_FIELDS",
-    "RunInterrupted",
     "SeedsResult",
-    "drive",
+    "TrainResult",
+    "check_variants",
     "program_algorithm",
-    "seeds_signature",
+    "summary",
+    "train",
     "train_seeds",
     "train_variants",
 ]

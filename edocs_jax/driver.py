@@ -1,21 +1,21 @@
-"""``train(config)``: build a run, warm up, then run the compiled loop in chunks.
+"""The host loop of every run: :func:`drive`.
 
-The whole run after the warm-up is one jitted ``lax.scan`` over iterations. The host
-runs it in chunks of ``config.log_every`` iterations (for progress and metrics) that all
-have the same length, so the chunk function compiles once: the iterations past the end of
-the budget in the last chunk are skipped by ``lax.cond``.
+One host loop runs a run of one seed and seeds vmapped together (``edocs_jax.api``'s
+``train``, ``train_seeds`` and ``train_variants`` all call it). In order:
 
-Between chunks the host saves checkpoints (:mod:`edocs_jax.checkpoint`), streams metrics
-to JSONL and TensorBoard and updates the progress bar (:mod:`edocs_jax.metrics`); a run
-resumed from a checkpoint skips the warm-up and continues with the same compiled chunk.
-That host loop is one for a run of one seed and for seeds vmapped together
-(:func:`drive`, which ``edocs_jax.multi.train_seeds`` and ``train_variants`` call too): it
-keeps the metrics, calls ``on_chunk``, saves checkpoints, streams the metrics (JSONL, with a
-``seed`` column for several seeds; TensorBoard, a sub-folder per seed), moves the progress
-bar and calls ``progress``; SIGINT (Ctrl-C) and SIGTERM end the run at the end of the
-current chunk, with a checkpoint saved (:class:`RunInterrupted`). The one-seed case drives
-the un-vmapped program (and the sharded one of ``Config.devices``), so that its results
-stay those of a single run bit for bit.
+1. build the program (:mod:`edocs_jax.program`) and open the checkpoint folder;
+2. restore the latest checkpoint (:func:`restore_run`), or warm up while the loop's program
+   compiles in a second thread (:func:`start_run`, :func:`compile_in_background`);
+3. run the compiled chunks; after each one the host keeps its metrics rows, dispatches the
+   next chunk, and only then does its own work while the device computes: the checkpoint
+   when due (:func:`save_due`, :func:`save_checkpoint`, of a copy of the state), the JSONL
+   and TensorBoard streams, the progress bar;
+4. SIGINT (Ctrl-C) and SIGTERM: while building and compiling they stop the run at once
+   (:class:`CompileSignals`); in the loop they end it after the chunk that is running,
+   saved (:class:`StopSignals`), and raise :class:`RunInterrupted`.
+
+The one-seed case drives the un-vmapped program (and the sharded one of
+``Config.devices``), so that its results stay those of a single run bit for bit.
 """
 
 from __future__ import annotations
@@ -33,11 +33,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from edocs_jax import checkpoint as checkpoint_lib
-from edocs_jax import envs, es, selection
 from edocs_jax import sharding as sharding_lib
-from edocs_jax.archive import Archive
-from edocs_jax.config import Config, bandit_arms
-from edocs_jax.loop import Context, LoopState, iteration, warm_up
+from edocs_jax.config import Config
+from edocs_jax.loop import warm_up
 from edocs_jax.metrics import (
     CompileNotice,
     JsonlSink,
@@ -47,213 +45,10 @@ from edocs_jax.metrics import (
     SeedsTensorBoardSink,
     TensorBoardSink,
 )
-from edocs_jax.policy import make_policy
+from edocs_jax.program import build, make_chunk, run_variants
+from edocs_jax.state import Context, LoopState
 
-
-@dataclasses.dataclass
-class TrainResult:
-    """What a run returns.
-
-    ``archive``: the final archive (``params`` l × P, ``rewards``, ``descriptors``,
-    ``valid``, ``order``), as NumPy arrays. ``metrics``: a dict of arrays with one row per
-    iteration. ``state``: the final loop state (device arrays). ``config``: the config
-    with the env's defaults filled in. ``resumed_from``: the iteration of the checkpoint
-    the run continued from (None for a run from the start). ``timings``: seconds to build,
-    warm up or restore, reach the compiled loop, run the first chunk and the loop, and save;
-    ``host_gap_s``: the loop's seconds between a chunk's end and the next chunk's dispatch,
-    when the device waits for the host.
-    """
-
-    archive: Archive
-    metrics: dict[str, np.ndarray]
-    state: LoopState
-    config: Config
-    timings: dict[str, float]
-    resumed_from: int | None = None
-    finished: bool = True  # False when ``on_chunk`` stopped the run before its budget
-
-    @property
-    def best_params(self) -> np.ndarray:
-        """Flat parameters of the best archived policy."""
-        rewards = np.where(self.archive.valid, self.archive.rewards, -np.inf)
-        return np.asarray(self.archive.params[int(np.argmax(rewards))])
-
-    def __repr__(self) -> str:
-        """A short summary, not the arrays: algorithm, env, seed, iterations, best reward,
-        archive fill, and where the run saved its checkpoints and metrics."""
-        return f"TrainResult({summary(self.config, self.metrics, np.asarray(self.archive.valid), self.resumed_from)})"
-
-
-def summary(config: Config, metrics: dict[str, np.ndarray], valid: np.ndarray, resumed_from: int | None) -> str:
-    """What :meth:`TrainResult.__repr__` shows, from a run's config, metrics rows and archive mask."""
-    best = metrics.get("best_reward")
-    done = 0 if best is None else len(best)
-    total = selection.num_iterations(selection.get(config.algo), config)
-    parts = [f"algo={config.algo!r}, env={config.env!r}, seed={config.seed}", f"iterations={done} of {total}"]
-    if done:
-        parts.append(f"best_reward={float(np.asarray(best)[-1]):.4g}")
-    parts.append(f"archive={int(np.sum(valid))} of {np.size(valid)} slots filled")
-    if resumed_from is not None:
-        parts.append(f"resumed_from={resumed_from}")
-    saved = [f"{name}={getattr(config, name)!r}" for name in ("checkpoint_dir", "metrics_path", "tensorboard_dir")
-             if getattr(config, name) is not None]
-    parts.append(", ".join(saved) if saved else "not saved (edocs_jax.report.write_results saves it)")
-    return ", ".join(parts)
-
-
-def resolve(config: Config, env: Any) -> Config:
-    """Fills the task-dependent ``None`` fields from the env's defaults, and labels the run
-    by the env used (``edocs_jax.envs.label``).
-
-    The env's insertion threshold is in the units of its own behaviour characterization,
-    so a config that picks another characterization must give its threshold too.
-    """
-    spec = envs.task_spec(env)
-    if config.insert_threshold is None and spec.insert_threshold is None:
-        raise ValueError(envs.base.missing_threshold_message(spec))
-    if config.behavior not in (None, spec.behavior) and config.insert_threshold is None:
-        raise ValueError(
-            f"Config.insert_threshold = None is invalid with behavior = {config.behavior!r}: the env's default "
-            f"threshold ({spec.insert_threshold}) is a distance between {spec.behavior!r} descriptors; give "
-            f"insert_threshold (>= 0) in units of {config.behavior!r} descriptors"
-        )
-    # Runs are labelled by the env actually used: an env object replaces the default name
-    # (a user's own label, not a registered name, is kept).
-    name = config.env if config.env not in envs.names() else envs.label(env)
-    return config.replace(
-        env=name,
-        episode_length=config.episode_length or spec.episode_length,
-        insert_threshold=spec.insert_threshold if config.insert_threshold is None else config.insert_threshold,
-        behavior=config.behavior or spec.behavior,
-    )
-
-
-def make_env(config: Config, num_seeds: int = 1) -> Any:
-    """``config.env`` on ``config.backend``'s physics. MJX-Warp's contact pool is sized for
-    the largest batch the run steps at once: every seed's perturbation rollouts, evaluation
-    or warm-up episodes (``edocs_jax.envs.warp``)."""
-    envs.check_name(config.env)
-    if config.env not in envs.PHYSICS_TASKS:
-        if config.backend is not None:
-            raise ValueError(
-                f"Config.backend = {config.backend!r} is invalid for {config.env!r}: a pure-jnp task has no "
-                "physics engine (backend must be None)"
-            )
-        return envs.make(config.env)
-    backend = config.backend or envs.default_backend()
-    if backend != envs.WARP_BACKEND:
-        return envs.make(config.env, backend=backend)
-    num_parents = selection.get(config.algo).num_parents(config)
-    episodes = config.eval_episodes * max(num_parents, config.archive_size)
-    max_worlds = num_seeds * max(num_parents * 2 * config.num_pairs, episodes)
-    return envs.make(config.env, backend=backend, max_worlds=max_worlds)
-
-
-def build(config: Config, env: Any = None, num_seeds: int = 1) -> tuple[Context, selection.Algorithm]:
-    """The static context of a run and its algorithm; validates the env against the contract.
-
-    Joins a multi-host run first when the environment asks for one, and makes the device
-    mesh of ``config.devices`` (:mod:`edocs_jax.sharding`). ``num_seeds``: how many seeds
-    run vmapped together (``edocs_jax.multi``), for the physics' batch capacity.
-    """
-    sharding_lib.initialize_distributed()  # before anything touches a device
-    algorithm = selection.get(config.algo)
-    num_parents = algorithm.num_parents(config)
-    if env is None:
-        env = make_env(config, num_seeds)
-    obs_size, action_size, descriptor_size = envs.check_contract(env)
-    config = resolve(config, env)
-    spec = envs.task_spec(env)
-    policy = make_policy(obs_size, action_size, config.hidden_sizes, config.normalize_observations)
-    if config.behavior == "action":
-        descriptor_size = config.behavior_states * action_size
-    ctx = Context(
-        config=config,
-        env=env,
-        spec=spec,
-        policy=policy,
-        optimizer=es.make_optimizer(config.learning_rate, config.l2_coeff),
-        obs_size=obs_size,
-        action_size=action_size,
-        descriptor_size=descriptor_size,
-        num_parents=num_parents,
-        num_iterations=selection.num_iterations(algorithm, config),
-        mesh=sharding_lib.make_mesh(config.devices, num_parents * 2 * config.num_pairs),
-    )
-    return ctx, algorithm
-
-
-def make_chunk(
-    ctx: Context, algorithm: selection.Algorithm, seeds_axis: bool = False
-) -> Callable[[LoopState], tuple[LoopState, dict]]:
-    """A pure function running ``log_every`` iterations (those past the budget skipped).
-
-    ``seeds_axis``: the state carries a leading axis of seeds run side by side
-    (:func:`edocs_jax.multi.train_seeds`); the iteration is vmapped over it inside the scan,
-    and the skip's predicate is the first seed's iteration count (all seeds run in step).
-    So the predicate stays unbatched and an iteration past the budget computes nothing,
-    where a ``lax.cond`` under ``vmap`` would compute both branches. The metrics come back
-    as (seeds, log_every, ...), the layout of the one-seed chunk vmapped.
-    """
-    one = lambda state: iteration(ctx, algorithm, state)  # noqa: E731
-
-    # Jitted so that it is traced once: the shapes of its metrics (for the skipped
-    # iterations' zeros) come from the same trace as the scan's body, which otherwise
-    # doubles the time to trace a chunk (most of the MJX tasks' time before compiling).
-    step = jax.jit(jax.vmap(one) if seeds_axis else one)
-
-    def chunk(state: LoopState):
-        skipped = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(step, state)[1])
-
-        def guarded(state, _):
-            done = state.iteration[0] if seeds_axis else state.iteration
-            return jax.lax.cond(done < ctx.num_iterations, step, lambda s: (s, skipped), state)
-
-        state, metrics = jax.lax.scan(guarded, state, None, length=ctx.config.log_every)
-        if seeds_axis:
-            metrics = jax.tree.map(lambda m: jnp.swapaxes(m, 0, 1), metrics)
-        return state, metrics
-
-    return chunk
-
-
-def train(
-    config: Config,
-    env: Any = None,
-    resume: bool | Literal["auto"] = False,
-    *,
-    progress: Callable[[dict], None] | None = None,
-    on_chunk: Callable[[int, LoopState], bool | None] | None = None,
-) -> TrainResult:
-    """Runs ``config`` to the end and returns the archive, per-iteration metrics and state.
-
-    ``env``: any Brax env following the contract of :mod:`edocs_jax.envs.base`; it replaces the one
-    named by ``config.env``. ``resume``: with ``config.checkpoint_dir`` set, True continues
-    from the latest checkpoint there (a missing one is an error), "auto" continues if there
-    is one and starts afresh otherwise (for jobs that are restarted after preemption), and
-    False starts afresh (an error if the folder already holds checkpoints, which a fresh run
-    would mix with its own). A resumed run equals the uninterrupted one; see
-    :mod:`edocs_jax.checkpoint` for what is saved and which config fields may differ.
-    ``progress``: called on the host after every chunk with the latest metrics row (the
-    command line's progress bar uses it). ``on_chunk(done, state)``: called after every
-    chunk with the iterations done and the loop state (to read during the call: the next
-    chunk takes its buffers); True stops the run there, saved (with ``checkpoint_dir``), and
-    the result holds the iterations done (``finished`` False).
-
-    Outputs between chunks, in this order: the checkpoint (every ``checkpoint_every``
-    iterations, on a stop, and at the end), a line per iteration to ``config.metrics_path``
-    (JSONL, appended and flushed, so a crash leaves whole lines), TensorBoard scalars when
-    ``config.tensorboard_dir`` is set, the progress bar unless ``config.quiet``, and
-    ``progress``. With a checkpoint folder, SIGINT (Ctrl-C) or SIGTERM ends the run after
-    the chunk that is running, saves it, and raises
-    :class:`~RunInterrupted`; ``resume=True`` continues it.
-
-    This is the one-seed case of the host loop of :func:`edocs_jax.multi.train_seeds`
-    (:func:`drive`), on the un-vmapped program.
-    """
-
-    run = drive(config, env, resume, None, on_chunk=on_chunk, progress=progress)
-    return TrainResult(archive=jax.device_get(run.state.archive), metrics=run.metrics, **run.outcome())
+# -- restoring or starting, compiling ----------------------------------------------------------
 
 
 def check_resume(config: Config, resume: bool | str) -> None:
@@ -262,7 +57,6 @@ def check_resume(config: Config, resume: bool | str) -> None:
         raise ValueError(f"resume = {resume!r} is invalid: must be True, False or 'auto'")
     if resume and config.checkpoint_dir is None:
         raise ValueError("resume needs Config.checkpoint_dir: the folder whose latest checkpoint the run resumes")
-
 
 def restore_run(
     store: checkpoint_lib.Checkpointer | None,
@@ -303,7 +97,6 @@ def restore_run(
     timings["restore_s"] = time.perf_counter() - start
     return restored
 
-
 def start_run(
     ctx: Context,
     warm_fn: Callable,
@@ -332,7 +125,6 @@ def start_run(
         compiling = compile_in_background(ctx, chunk_fn, jax.eval_shape(lambda s: s, state))
     return sharding_lib.place(ctx.mesh, state), history, compiling
 
-
 def compile_in_background(ctx: Context, chunk_fn: Callable, abstract_state: Any) -> concurrent.futures.Future:
     """A future of ``chunk_fn`` compiled (state donated) for states shaped like ``abstract_state``.
 
@@ -350,12 +142,15 @@ def compile_in_background(ctx: Context, chunk_fn: Callable, abstract_state: Any)
     return future
 
 
+
+# -- checkpoints -------------------------------------------------------------------------------
+
+
 def save_due(store: checkpoint_lib.Checkpointer | None, config: Config, last_saved: int, done: int, end: int) -> bool:
     """Whether a chunk ending at iteration ``done`` saves: a multiple of checkpoint_every was
     passed since ``last_saved``, or the run is at its ``end`` (the budget, or a stop)."""
     every = config.checkpoint_every
     return store is not None and (done // every > last_saved // every or done == end)
-
 
 def save_checkpoint(
     store: checkpoint_lib.Checkpointer,
@@ -371,18 +166,15 @@ def save_checkpoint(
     timings["checkpoint_s"] = timings.get("checkpoint_s", 0.0) + time.perf_counter() - saving
     return done
 
-
 def _keep(state: LoopState) -> LoopState:
     """``state`` as it is now, for the host to read while the next chunk runs: a copy on the
     device where the chunk takes (donates) its input's buffers, else the state itself."""
     return jax.tree.map(lambda leaf: leaf.copy(), state) if _donate() else state
 
-
 def _donate() -> tuple[int, ...]:
     # Donating the loop state lets XLA update it in place; the CPU backend ignores
     # donation with a warning, so it is asked for only on accelerators.
     return () if jax.default_backend() == "cpu" else (0,)
-
 
 def seeds_signature(
     ctx: Any,
@@ -402,29 +194,8 @@ def seeds_signature(
     return signature
 
 
-def run_variants(
-    ctx: Any, algorithm: Any, runs: int, arms: Sequence[Sequence[float]] | None, algos: Sequence[str] | None
-) -> tuple[jax.Array, Any]:
-    """Each run's bandit arms, (runs, m), and its ``Algorithm.run_data`` stacked over the runs
-    (None where the algorithm has none), for :func:`drive`'s runs of several variants."""
-    arms = [bandit_arms(ctx.config)] * runs if arms is None else arms
-    if len(arms) != runs:
-        raise ValueError(f"drive: {len(arms)} rows of arms for {runs} runs")
-    algos = [algorithm.name] * runs if algos is None else algos
-    if len(algos) != runs:
-        raise ValueError(f"drive: {len(algos)} algorithms for {runs} runs")
-    allowed = (algorithm.name, *algorithm.hosts)
-    foreign = sorted({a for a in algos if a not in allowed})
-    if foreign:
-        raise ValueError(f"drive: the program of {algorithm.name} runs {', '.join(allowed)}, not {', '.join(foreign)}")
-    data = None
-    if algorithm.run_data is not None:
-        per_run = [algorithm.run_data(ctx.config.replace(algo=a)) for a in algos]
-        data = jax.tree.map(lambda *rows: jnp.stack(rows), *per_run)
-    return jnp.asarray(arms, jnp.float32), data
 
-
-# -- the host loop of every run ---------------------------------------------------------------
+# -- signals -----------------------------------------------------------------------------------
 
 
 class RunInterrupted(KeyboardInterrupt):
@@ -452,7 +223,6 @@ class RunInterrupted(KeyboardInterrupt):
     def exit_code(self) -> int:
         """The shell's status for a process ended by the signal: 130 (SIGINT), 143 (SIGTERM)."""
         return 128 + self.signum
-
 
 class StopSignals:
     """A ``with`` block in which SIGINT and SIGTERM ask the run to stop after its chunk.
@@ -491,7 +261,6 @@ class StopSignals:
     def __exit__(self, *exc: Any) -> None:
         self._restore()
 
-
 class CompileSignals(StopSignals):
     """A ``with`` block around a run's compiling in which SIGINT and SIGTERM stop the run.
 
@@ -526,6 +295,10 @@ class CompileSignals(StopSignals):
         self._restore()
 
 
+
+# -- the loop ----------------------------------------------------------------------------------
+
+
 @dataclasses.dataclass
 class Driven:
     """What :func:`drive` returns: the final state, the metrics rows (one row per iteration,
@@ -543,11 +316,9 @@ class Driven:
         return {"state": self.state, "config": self.config, "timings": self.timings,
                 "resumed_from": self.resumed_from, "finished": self.finished}
 
-
 def iterations_done(state: LoopState, seeds_axis: bool) -> int:
     """The iterations a (stacked) loop state has run; every seed runs in step."""
     return int(state.iteration[0]) if seeds_axis else int(state.iteration)
-
 
 def chunk_rows(metrics: dict[str, np.ndarray], kept: int, seeds_axis: bool) -> dict[str, np.ndarray]:
     """A chunk's first ``kept`` metrics rows, one per iteration: (kept, ...), or (kept, S, ...)
@@ -555,7 +326,6 @@ def chunk_rows(metrics: dict[str, np.ndarray], kept: int, seeds_axis: bool) -> d
     if seeds_axis:
         return {k: np.swapaxes(v[:, :kept], 0, 1) for k, v in metrics.items()}
     return {k: v[:kept] for k, v in metrics.items()}
-
 
 def seeds_summary(latest: dict[str, np.ndarray]) -> dict[str, Any]:
     """What the progress bar shows of a metrics row of several seeds: the env steps of all
@@ -568,7 +338,6 @@ def seeds_summary(latest: dict[str, np.ndarray]) -> dict[str, Any]:
     if "archive_size" in latest:
         summary["archive_size"] = int(np.min(latest["archive_size"]))
     return summary
-
 
 def drive(
     config: Config,
@@ -589,8 +358,8 @@ def drive(
     (sharded over ``config.devices``), so its results are a single run's bit for bit; a
     tuple for the seeds vmapped together, whose chunk length divides the budget (see the
     module's docstring). The program compiles in the background while the warm-up runs
-    (:func:`~edocs_jax.train.start_run`), or the run continues from its checkpoint
-    (:func:`~edocs_jax.train.restore_run`).
+    (:func:`start_run`), or the run continues from its checkpoint
+    (:func:`restore_run`).
 
     After every chunk, in this order: the metrics rows are kept and passed to ``on_rows(rows)``
     (the chunk's rows: (iterations, ...) per name, or (iterations, S, ...) with ``seeds``);
@@ -614,7 +383,6 @@ def drive(
     # own block (StopSignals) then lets a chunk end first.
     with CompileSignals() as interrupts:
         return _drive(config, env, resume, seeds, on_chunk, progress, arms, algos, on_rows, started, interrupts)
-
 
 def _drive(
     config: Config,
@@ -742,3 +510,18 @@ def _drive(
         resumed_from=None if restored is None else restored.step,
         finished=done == total,
     )
+
+
+__all__ = [
+    "CompileSignals",
+    "Driven",
+    "RunInterrupted",
+    "StopSignals",
+    "check_resume",
+    "drive",
+    "restore_run",
+    "save_checkpoint",
+    "save_due",
+    "seeds_signature",
+    "start_run",
+]

@@ -1,0 +1,167 @@
+"""The program of a run: what it builds and what it compiles.
+
+:func:`build` turns a :class:`~edocs_jax.config.Config` (and optionally an env object) into
+the run's static :class:`~edocs_jax.state.Context` and its
+:class:`~edocs_jax.selection.Algorithm`, filling the task-dependent fields from the env
+(:func:`resolve`) and making the env on the config's physics (:func:`make_env`).
+:func:`make_chunk` is the compiled part: ``config.log_every`` iterations of the one loop
+(:func:`edocs_jax.loop.iteration`) in a ``lax.scan``, the iterations past the budget
+skipped by ``lax.cond``, so that every chunk of a run has the same length and compiles
+once. :func:`run_variants` gives each of several runs vmapped in one program its bandit
+arms and its algorithm's run data.
+
+The host loop that runs the program (warm-up, restore, checkpoints, signals) is
+:mod:`edocs_jax.driver`; the public functions that call it are :mod:`edocs_jax.api`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+
+from edocs_jax import envs, es, selection
+from edocs_jax import sharding as sharding_lib
+from edocs_jax.config import Config, bandit_arms
+from edocs_jax.loop import iteration
+from edocs_jax.policy import make_policy
+from edocs_jax.state import Context, LoopState
+
+
+def resolve(config: Config, env: Any) -> Config:
+    """Fills the task-dependent ``None`` fields from the env's defaults, and labels the run
+    by the env used (``edocs_jax.envs.label``).
+
+    The env's insertion threshold is in the units of its own behaviour characterization,
+    so a config that picks another characterization must give its threshold too.
+    """
+    spec = envs.task_spec(env)
+    if config.insert_threshold is None and spec.insert_threshold is None:
+        raise ValueError(envs.base.missing_threshold_message(spec))
+    if config.behavior not in (None, spec.behavior) and config.insert_threshold is None:
+        raise ValueError(
+            f"Config.insert_threshold = None is invalid with behavior = {config.behavior!r}: the env's default "
+            f"threshold ({spec.insert_threshold}) is a distance between {spec.behavior!r} descriptors; give "
+            f"insert_threshold (>= 0) in units of {config.behavior!r} descriptors"
+        )
+    # Runs are labelled by the env actually used: an env object replaces the default name
+    # (a user's own label, not a registered name, is kept).
+    name = config.env if config.env not in envs.names() else envs.label(env)
+    return config.replace(
+        env=name,
+        episode_length=config.episode_length or spec.episode_length,
+        insert_threshold=spec.insert_threshold if config.insert_threshold is None else config.insert_threshold,
+        behavior=config.behavior or spec.behavior,
+    )
+
+def make_env(config: Config, num_seeds: int = 1) -> Any:
+    """``config.env`` on ``config.backend``'s physics. MJX-Warp's contact pool is sized for
+    the largest batch the run steps at once: every seed's perturbation rollouts, evaluation
+    or warm-up episodes (``edocs_jax.envs.warp``)."""
+    envs.check_name(config.env)
+    if config.env not in envs.PHYSICS_TASKS:
+        if config.backend is not None:
+            raise ValueError(
+                f"Config.backend = {config.backend!r} is invalid for {config.env!r}: a pure-jnp task has no "
+                "physics engine (backend must be None)"
+            )
+        return envs.make(config.env)
+    backend = config.backend or envs.default_backend()
+    if backend != envs.WARP_BACKEND:
+        return envs.make(config.env, backend=backend)
+    num_parents = selection.get(config.algo).num_parents(config)
+    episodes = config.eval_episodes * max(num_parents, config.archive_size)
+    max_worlds = num_seeds * max(num_parents * 2 * config.num_pairs, episodes)
+    return envs.make(config.env, backend=backend, max_worlds=max_worlds)
+
+def build(config: Config, env: Any = None, num_seeds: int = 1) -> tuple[Context, selection.Algorithm]:
+    """The static context of a run and its algorithm; validates the env against the contract.
+
+    Joins a multi-host run first when the environment asks for one, and makes the device
+    mesh of ``config.devices`` (:mod:`edocs_jax.sharding`). ``num_seeds``: how many seeds
+    run vmapped together (``edocs_jax.train_seeds``), for the physics' batch capacity.
+    """
+    sharding_lib.initialize_distributed()  # before anything touches a device
+    algorithm = selection.get(config.algo)
+    num_parents = algorithm.num_parents(config)
+    if env is None:
+        env = make_env(config, num_seeds)
+    obs_size, action_size, descriptor_size = envs.check_contract(env)
+    config = resolve(config, env)
+    spec = envs.task_spec(env)
+    policy = make_policy(obs_size, action_size, config.hidden_sizes, config.normalize_observations)
+    if config.behavior == "action":
+        descriptor_size = config.behavior_states * action_size
+    ctx = Context(
+        config=config,
+        env=env,
+        spec=spec,
+        policy=policy,
+        optimizer=es.make_optimizer(config.learning_rate, config.l2_coeff),
+        obs_size=obs_size,
+        action_size=action_size,
+        descriptor_size=descriptor_size,
+        num_parents=num_parents,
+        num_iterations=selection.num_iterations(algorithm, config),
+        mesh=sharding_lib.make_mesh(config.devices, num_parents * 2 * config.num_pairs),
+    )
+    return ctx, algorithm
+
+def make_chunk(
+    ctx: Context, algorithm: selection.Algorithm, seeds_axis: bool = False
+) -> Callable[[LoopState], tuple[LoopState, dict]]:
+    """A pure function running ``log_every`` iterations (those past the budget skipped).
+
+    ``seeds_axis``: the state carries a leading axis of seeds run side by side
+    (:func:`edocs_jax.train_seeds`); the iteration is vmapped over it inside the scan,
+    and the skip's predicate is the first seed's iteration count (all seeds run in step).
+    So the predicate stays unbatched and an iteration past the budget computes nothing,
+    where a ``lax.cond`` under ``vmap`` would compute both branches. The metrics come back
+    as (seeds, log_every, ...), the layout of the one-seed chunk vmapped.
+    """
+    one = lambda state: iteration(ctx, algorithm, state)  # noqa: E731
+
+    # Jitted so that it is traced once: the shapes of its metrics (for the skipped
+    # iterations' zeros) come from the same trace as the scan's body, which otherwise
+    # doubles the time to trace a chunk (most of the MJX tasks' time before compiling).
+    step = jax.jit(jax.vmap(one) if seeds_axis else one)
+
+    def chunk(state: LoopState):
+        skipped = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(step, state)[1])
+
+        def guarded(state, _):
+            done = state.iteration[0] if seeds_axis else state.iteration
+            return jax.lax.cond(done < ctx.num_iterations, step, lambda s: (s, skipped), state)
+
+        state, metrics = jax.lax.scan(guarded, state, None, length=ctx.config.log_every)
+        if seeds_axis:
+            metrics = jax.tree.map(lambda m: jnp.swapaxes(m, 0, 1), metrics)
+        return state, metrics
+
+    return chunk
+
+def run_variants(
+    ctx: Any, algorithm: Any, runs: int, arms: Sequence[Sequence[float]] | None, algos: Sequence[str] | None
+) -> tuple[jax.Array, Any]:
+    """Each run's bandit arms, (runs, m), and its ``Algorithm.run_data`` stacked over the runs
+    (None where the algorithm has none), for :func:`drive`'s runs of several variants."""
+    arms = [bandit_arms(ctx.config)] * runs if arms is None else arms
+    if len(arms) != runs:
+        raise ValueError(f"drive: {len(arms)} rows of arms for {runs} runs")
+    algos = [algorithm.name] * runs if algos is None else algos
+    if len(algos) != runs:
+        raise ValueError(f"drive: {len(algos)} algorithms for {runs} runs")
+    allowed = (algorithm.name, *algorithm.hosts)
+    foreign = sorted({a for a in algos if a not in allowed})
+    if foreign:
+        raise ValueError(f"drive: the program of {algorithm.name} runs {', '.join(allowed)}, not {', '.join(foreign)}")
+    data = None
+    if algorithm.run_data is not None:
+        per_run = [algorithm.run_data(ctx.config.replace(algo=a)) for a in algos]
+        data = jax.tree.map(lambda *rows: jnp.stack(rows), *per_run)
+    return jnp.asarray(arms, jnp.float32), data
+
+
+__all__ = ["build", "make_chunk", "make_env", "resolve", "run_variants"]
