@@ -46,7 +46,7 @@ import tyro
 
 from edocs_jax import config as config_lib
 from edocs_jax.config import Config
-from edocs_jax.report import DISPLAY_NAMES
+from edocs_jax.report import display_name
 
 # Envs cheap enough that the main job's comparison run costs seconds (``--compare auto``).
 COMPARE_AUTO_ENVS = ("point_maze",)
@@ -371,7 +371,7 @@ def budget_line(config: Config) -> str:
     per_iteration = f"{parents} policies × " if parents > 1 else ""
     total = iterations * parents * config.generations_per_iteration
     return (
-        f"{DISPLAY_NAMES.get(config.algo, config.algo)} on {config.env}, seed {config.seed}: {iterations} iterations "
+        f"{display_name(config.algo)} on {config.env}, seed {config.seed}: {iterations} iterations "
         f"of {per_iteration}T' = {config.generations_per_iteration} ES generations ({total} in all), "
         f"each generation n = {config.num_pairs} antithetic pairs"
     )
@@ -381,7 +381,7 @@ def summary_line(config: Config, final: dict[str, Any], budget_note: str = "") -
     """One sentence on a finished run: what it reached (report.outcome) and its best reward."""
     from edocs_jax.report import outcome
 
-    name = DISPLAY_NAMES.get(config.algo, config.algo)
+    name = display_name(config.algo)
     reached = outcome(final)
     best = f"best reward {float(final['best_reward']):.3g}, {int(final['archive_size'])} policies in the archive"
     return f"{name}{budget_note} {reached} ({best})." if reached else f"{name}{budget_note.rstrip(',')}: {best}."
@@ -703,12 +703,12 @@ def _main(argv: list[str]) -> Path:
         return out
     print()
     print("\n".join(lines))
-    print(f"\n{DISPLAY_NAMES.get(config.algo, config.algo)}'s results in {out}/:")
+    print(f"\n{display_name(config.algo)}'s results in {out}/:")
     for key, path in paths.items():
         shown = path.name if path.parent == out else str(path)
         print(f"  {shown:<14} {FILE_NOTES.get(key, '')}")
     if other is not None:
-        print(f"{DISPLAY_NAMES.get(other, other)}'s in {baseline_out}/ (--compare none skips that run).")
+        print(f"{display_name(other)}'s in {baseline_out}/ (--compare none skips that run).")
     return out
 
 
@@ -720,7 +720,7 @@ def write_comparison(out: Path, baseline_out: Path, env: Any) -> Path:
     runs = []
     for folder in (out, baseline_out):
         stored = json.loads((folder / "archive.json").read_text())
-        name = report.display_name(stored["config"]["algo"])
+        name = display_name(stored["config"]["algo"])
         runs.append((name, np.asarray(stored["descriptors"], float).reshape(len(stored["rewards"]), -1),
                      np.asarray(stored["rewards"], float)))
     config = json.loads((out / "archive.json").read_text())["config"]

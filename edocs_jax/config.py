@@ -19,28 +19,15 @@ from typing import Any
 
 from edocs_jax import presets
 from edocs_jax.envs.base import BEHAVIORS, PHYSICS_BACKENDS
+from edocs_jax.registry import ALGORITHMS
 
 SHAPINGS = ("centered_ranks", "none")
 BUDGETS = ("run", "slot")
 CLUSTERINGS = ("kmeans", "ward", "spectral", "birch")
-
-ALGORITHM_ABLATIONS: dict[str, tuple[str, ...]] = {
-    "edocs": ("fixed_lambda", "clustering"),
-    "vanilla_es": (),
-    "nsr_es": (),
-    "cvt_es": (),
-    "me_es": (),
-    "dvd_es": ("fixed_lambda",),
-    "qd_rl": (),
-    "edo_dos_pair": ("fixed_lambda",),
-    "edo_dos_det": ("fixed_lambda",),
-}
-"""The valid ``algo`` names, the one list of them, each with the ablations of Appendix A.2
-(``fixed_lambda``, ``clustering``) that the algorithm honours. The algorithms themselves read
-a Config, so their names and capabilities are listed here, below them, and a Config is
-checked at construction without importing them; ``edocs_jax.selection.ALGORITHMS`` is built
-from this list (in its order) and says at import if an implementation is missing or unlisted."""
-
+ABLATIONS: dict[str, Any] = {"fixed_lambda": None, "clustering": "kmeans"}
+"""The fields of the paper's ablations (Appendix A.2: Table 5's fixed λ, Figure 5's
+clusterings), each with its value when unset; an algorithm names those it honours
+(``Algorithm.ablations``), and a Config that sets another for it is refused."""
 
 @dataclasses.dataclass(frozen=True)
 class Config:
@@ -95,8 +82,8 @@ class Config:
     """Environment name (``edocs_jax.envs.names()``). With an env object passed to ``train``, the
     run is labelled by that env (``edocs_jax.envs.label``) unless this is a label of the user's own."""
     algo: str = "edocs"
-    """Algorithm name: a key of ``edocs_jax.ALGORITHMS`` (the valid names, with the ablations
-    each honours, are those of ``edocs_jax.config.ALGORITHM_ABLATIONS``)."""
+    """Algorithm name: a key of ``edocs_jax.ALGORITHMS`` (each algorithm names the ablations
+    it honours, ``Algorithm.ablations``)."""
     seed: int = 0
     """PRNG seed; the same config and seed give the same result."""
 
@@ -270,12 +257,8 @@ def _positive_float(config: Config, field: str) -> None:
 def validate(config: Config) -> None:
     """Raises ``ValueError`` naming the first invalid field and its valid range."""
     _require(isinstance(config.env, str) and bool(config.env), "env", config.env, "must be a non-empty env name")
-    _require(
-        config.algo in ALGORITHM_ABLATIONS,
-        "algo",
-        config.algo,
-        f"must be one of {', '.join(sorted(ALGORITHM_ABLATIONS))}",
-    )
+    algorithms = ALGORITHMS
+    _require(config.algo in algorithms, "algo", config.algo, f"must be one of {', '.join(sorted(algorithms))}")
     # jax.random.key keeps 32 bits of the seed: larger ones would repeat smaller ones' runs.
     _require(_is_int(config.seed) and 0 <= config.seed < 2**32, "seed", config.seed, "must be an integer in [0, 2**32)")
     for field in (
@@ -401,9 +384,10 @@ def _validate_ablations(config: Config) -> None:
     _require(
         config.clustering in CLUSTERINGS, "clustering", config.clustering, f"must be one of {CLUSTERINGS}"
     )
-    for field, unset in (("fixed_lambda", None), ("clustering", "kmeans")):
-        if getattr(config, field) != unset and field not in ALGORITHM_ABLATIONS[config.algo]:
-            users = sorted(name for name, ablations in ALGORITHM_ABLATIONS.items() if field in ablations)
+    algorithms = ALGORITHMS
+    for field, unset in ABLATIONS.items():
+        if getattr(config, field) != unset and field not in algorithms[config.algo].ablations:
+            users = sorted(name for name, algorithm in algorithms.items() if field in algorithm.ablations)
             _require(
                 False,
                 field,

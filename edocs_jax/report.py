@@ -15,23 +15,13 @@ from typing import Any
 
 import numpy as np
 
-# How results name the algorithms (the paper's spelling); the command line's summary too.
-DISPLAY_NAMES = {
-    "edocs": "EDO-CS",
-    "vanilla_es": "Vanilla ES",
-    "nsr_es": "NSR-ES",
-    "cvt_es": "CVT-ES",
-    "me_es": "ME-ES",
-    "dvd_es": "DvD-ES",
-    "qd_rl": "QD-RL",
-    "edo_dos_pair": "EDO-DOS (pair)",
-    "edo_dos_det": "EDO-DOS (det)",
-}
+from edocs_jax import registry
 
 
 def display_name(algo: str) -> str:
-    """The paper's name of an algorithm (``edocs`` -> EDO-CS); an unknown name as it is."""
-    return DISPLAY_NAMES.get(algo, algo)
+    """How results name an algorithm: its ``Algorithm.display_name``, the paper's spelling
+    (``edocs`` -> EDO-CS); a name not registered (an older run's) as it is."""
+    return registry.display_name(algo)
 
 
 def atomic_write(path: Path, data: str | bytes) -> None:

@@ -73,6 +73,7 @@ from edocs_jax.checkpoint import CheckpointError  # noqa: E402
 from edocs_jax.config import Config  # noqa: E402
 from edocs_jax.presets import tasks  # noqa: E402
 from edocs_jax.selection import ALGORITHMS, num_iterations  # noqa: E402
+from edocs_jax.selection.base import one_parent  # noqa: E402
 from experiments.common import (  # noqa: E402
     PAPER_SEEDS,
     comparable,
@@ -115,7 +116,7 @@ class Entry:
         return f"{self.env}/{self.label}"
 
 
-ONE_PARENT = ("vanilla_es", "nsr_es")
+ONE_PARENT = tuple(name for name, algorithm in ALGORITHMS.items() if algorithm.num_parents is one_parent)
 """The one-parent runs, one program per task: NSR-ES's hosts Vanilla ES's runs as data
 (``Algorithm.hosts``). They are latency-bound (200 rollouts a generation per seed), so
 twelve runs at once take little longer than six, and never longer than the two one after

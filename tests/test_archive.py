@@ -195,3 +195,13 @@ def test_novelty_excluding_self_skips_one_own_entry_as_numpy_does(num_archived, 
     # exclude_self it would count a distance of 0 among its k nearest.
     with_self = np.asarray(novelty(jnp.asarray(queries[:1]), jnp.asarray(archived), jnp.asarray(valid), k))
     np.testing.assert_allclose(with_self, [numpy_novelty(queries[0], archived, valid, k, False)], rtol=1e-4, atol=1e-5)
+
+
+def test_nearest_distances_pads_with_inf_past_a_short_reference():
+    """k larger than the reference: (n, k) still, the reference's distances ascending, then inf."""
+    points = jnp.asarray([[0.0, 0.0], [3.0, 0.0]])
+    reference = jnp.asarray([[1.0, 0.0], [0.0, 2.0], [5.0, 0.0]])
+    distances = np.asarray(novelty_lib.nearest_distances(points, reference, jnp.asarray([True, True, True]), 7))
+    assert distances.shape == (2, 7)
+    np.testing.assert_allclose(distances[:, :3], [[1.0, 2.0, 5.0], [2.0, 2.0, np.sqrt(13.0)]], rtol=1e-6)
+    assert np.all(np.isinf(distances[:, 3:]))

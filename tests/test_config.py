@@ -131,21 +131,3 @@ def test_paper_refuses_unknown_fields_and_a_behavior_without_its_threshold():
     with pytest.raises(ValueError, match="insert_threshold"):
         Config.paper("hopper", behavior="final_state")
     assert Config.paper("hopper", behavior="final_state", insert_threshold=0.5).behavior == "final_state"
-
-
-def test_the_registry_is_built_from_the_config_names_and_names_any_disagreement():
-    from edocs_jax.config import ALGORITHM_ABLATIONS
-    from edocs_jax.selection import IMPLEMENTATIONS, dvd_es, edocs, registry, vanilla_es
-
-    # Built in the order of the names given, each name to its own module's implementation.
-    names = ("vanilla_es", *(n for n in ALGORITHM_ABLATIONS if n not in ("vanilla_es", "edocs")), "edocs")
-    built = registry(names, IMPLEMENTATIONS)
-    assert list(built) == list(names)
-    assert built["edocs"].select is edocs.select and built["dvd_es"].select is dvd_es.select
-    assert built["vanilla_es"].update is vanilla_es.update
-    with pytest.raises(ValueError, match=r"implementation: \[.new_algo.\]; implemented but not listed: none"):
-        registry((*ALGORITHM_ABLATIONS, "new_algo"), IMPLEMENTATIONS)
-    with pytest.raises(ValueError, match=r"without an implementation: none; implemented but not listed: \['edocs'\]"):
-        registry(tuple(ALGORITHM_ABLATIONS)[1:], IMPLEMENTATIONS)
-    with pytest.raises(ValueError, match="two implementations of the algorithm 'edocs'"):
-        registry(ALGORITHM_ABLATIONS, (*IMPLEMENTATIONS, IMPLEMENTATIONS[0]))

@@ -86,3 +86,31 @@ def test_jitted_kmeans_ends_at_a_fixed_point_of_lloyds_steps():
     assert len(np.unique(labels)) == 4
     for cluster in np.unique(labels):
         np.testing.assert_allclose(centroids[cluster], points[labels == cluster].mean(0), atol=1e-5)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_reported_inertia_counts_only_the_valid_points(seed):
+    rng = np.random.default_rng(seed)
+    points, _ = make_blobs(n_samples=60, centers=3, n_features=2, random_state=seed)
+    mask = rng.random(60) < 0.5
+    poisoned = np.where(mask[:, None], points, 1e4)
+    centroids, labels, inertia = kmeans_with_inertia(jax.random.key(seed), jnp.asarray(poisoned), 3, jnp.asarray(mask))
+    centroids, labels = np.asarray(centroids), np.asarray(labels)
+    np.testing.assert_allclose(float(inertia), inertia_of(points[mask], centroids, labels[mask]), rtol=1e-4)
+
+
+def test_kmeans_plusplus_seeds_only_on_valid_points():
+    """Tight valid points (their D² is tiny) among many masked ones: a masked point may never
+    be drawn as a centroid, whatever its distance."""
+    from edocs_jax.kmeans import kmeans_plusplus
+
+    rng = np.random.default_rng(0)
+    valid = 1e-2 * rng.normal(size=(6, 2))
+    masked = rng.normal(size=(40, 2))
+    points = jnp.asarray(np.concatenate([valid, masked]), jnp.float32)
+    mask = jnp.asarray(np.arange(46) < 6)
+    for seed in range(5):
+        centroids = np.asarray(kmeans_plusplus(jax.random.key(seed), points, 4, mask))
+        nearest = np.abs(centroids[:, None, :] - np.asarray(points)[None]).sum(-1).argmin(1)
+        assert np.all(nearest < 6), (seed, nearest)
+        np.testing.assert_array_equal(centroids, np.asarray(points)[nearest])

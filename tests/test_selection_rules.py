@@ -348,6 +348,13 @@ def test_ward_and_birch_match_scikit_learn_and_spectral_finds_blobs():
         reference = Birch(n_clusters=4).fit(points[mask]).labels_
     birch = np.asarray(clustering.birch(points, 4, mask))
     assert adjusted_rand_score(birch[mask], reference) == 1.0
+    # Spread out, so that a point's nearest subcluster is often not its first candidate.
+    for seed in range(3):
+        spread = np.random.default_rng(seed).uniform(-3, 3, size=(40, 2)).astype(np.float32)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            reference = Birch(n_clusters=5).fit(spread).labels_
+        assert adjusted_rand_score(np.asarray(clustering.birch(spread, 5)), reference) == 1.0, seed
     blobs = np.concatenate([c + 0.1 * rng.normal(size=(8, 2)) for c in REGIONS]).astype(np.float32)
     labels = np.asarray(clustering.spectral(jax.random.key(0), blobs, 4))
     assert adjusted_rand_score(labels, np.repeat(np.arange(4), 8)) == 1.0
@@ -403,5 +410,6 @@ def test_cluster_runs_the_clustering_it_is_named():
     assert adjusted_rand_score(own["spectral"], np.repeat([0, 1], [10, 20])) == 1.0
     for name, labels in own.items():
         np.testing.assert_array_equal(np.asarray(clustering.cluster(name, key, rings, 2)), labels, err_msg=name)
-    with pytest.raises(ValueError, match="unknown clustering 'dbscan'; known: kmeans, ward, spectral, birch"):
-        clustering.cluster("dbscan", key, rings, 2)
+    for unknown in ("affinity", "dbscan"):  # names before and after every known one
+        with pytest.raises(ValueError, match=f"unknown clustering '{unknown}'; known: kmeans, ward, spectral, birch"):
+            clustering.cluster(unknown, key, rings, 2)

@@ -1,53 +1,50 @@
-"""Every algorithm of the paper (Table 1) as an :class:`Algorithm` over the one loop.
+"""Every algorithm of the paper (Table 1) as an :class:`Algorithm` over the one loop, and the
+registry that names them.
 
-See :mod:`edocs_jax.selection.base` for what an algorithm is. Names are lower case.
+See :mod:`edocs_jax.selection.base` for what an algorithm is. Each module of this package
+that implements algorithms declares them as ``ALGORITHMS``, a tuple; importing the package
+finds those modules and registers their algorithms, so a new algorithm is its module (and
+its tests) and nothing else. An algorithm defined elsewhere (a user's own) joins with
+:func:`register`. ``Config`` checks ``algo`` and the ablations against the registry, the
+command line offers its names, and results name each algorithm by its ``display_name``.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+import importlib
+import pkgutil
+import re
 
-from edocs_jax.config import ALGORITHM_ABLATIONS
-from edocs_jax.selection import cvt_es, dos, dvd_es, edocs, me_es, nsr_es, qd_rl, vanilla_es
+from edocs_jax.config import ABLATIONS
+from edocs_jax.registry import ALGORITHMS, display_name
 from edocs_jax.selection.base import Algorithm, num_iterations
 
-IMPLEMENTATIONS: tuple[Algorithm, ...] = (
-    edocs.ALGORITHM,
-    vanilla_es.ALGORITHM,
-    nsr_es.ALGORITHM,
-    cvt_es.ALGORITHM,
-    me_es.ALGORITHM,
-    dvd_es.ALGORITHM,
-    qd_rl.ALGORITHM,
-    dos.PAIR,
-    dos.DET,
-)
+_NAME = re.compile(r"[a-z][a-z0-9_]*")
+_SHARED_MODULES = ("base", "common")  # the package's modules that implement no algorithm
 
 
-def registry(names: Iterable[str], implementations: Iterable[Algorithm]) -> dict[str, Algorithm]:
-    """``names`` (in their order) to the implementation of each; every name must have one
-    implementation, and every implementation a name, or the error says which do not."""
-    by_name: dict[str, Algorithm] = {}
-    for algorithm in implementations:
-        if algorithm.name in by_name:
-            raise ValueError(f"two implementations of the algorithm {algorithm.name!r}")
-        by_name[algorithm.name] = algorithm
-    names = tuple(names)
-    unimplemented = [n for n in names if n not in by_name]
-    unlisted = [n for n in by_name if n not in names]
-    if unimplemented or unlisted:
+def register(algorithm: Algorithm) -> Algorithm:
+    """Adds ``algorithm`` to :data:`ALGORITHMS` under its ``name``, so that
+    ``Config(algo=name)``, ``train``, the command line and the sweep run it; returns it.
+
+    The name must be new (lower case: letters, digits, ``_``) and the ablations among
+    ``edocs_jax.config.ABLATIONS``, or a ValueError says what is wrong.
+    """
+    if not isinstance(algorithm, Algorithm):
+        raise ValueError(f"register: {algorithm!r} is not an edocs_jax.selection.Algorithm")
+    name = algorithm.name
+    if not isinstance(name, str) or not _NAME.fullmatch(name):
+        raise ValueError(f"register: algorithm name {name!r} is invalid; use lower case letters, digits and _")
+    if name in ALGORITHMS:
+        raise ValueError(f"register: an algorithm named {name!r} is registered already")
+    unknown = [field for field in algorithm.ablations if field not in ABLATIONS]
+    if unknown:
         raise ValueError(
-            "edocs_jax.config.ALGORITHM_ABLATIONS and edocs_jax.selection.IMPLEMENTATIONS disagree: "
-            f"listed without an implementation: {unimplemented or 'none'}; implemented but not listed: "
-            f"{unlisted or 'none'}"
+            f"register: {name!r} names ablations {unknown}, which are not Config ablations; "
+            f"known: {', '.join(ABLATIONS)}"
         )
-    return {name: by_name[name] for name in names}
-
-
-ALGORITHMS: dict[str, Algorithm] = registry(ALGORITHM_ABLATIONS, IMPLEMENTATIONS)
-"""Every algorithm by name, in the order of ``edocs_jax.config.ALGORITHM_ABLATIONS``, the one
-list of the valid names (``Config`` checks ``algo`` against it without importing the
-algorithms, which read a Config)."""
+    ALGORITHMS[name] = algorithm
+    return algorithm
 
 
 def get(name: str) -> Algorithm:
@@ -57,4 +54,13 @@ def get(name: str) -> Algorithm:
     return ALGORITHMS[name]
 
 
-__all__ = ["ALGORITHMS", "IMPLEMENTATIONS", "Algorithm", "get", "num_iterations", "registry"]
+def _register_own() -> None:
+    for module in pkgutil.iter_modules(__path__):
+        if module.name not in _SHARED_MODULES:
+            for algorithm in getattr(importlib.import_module(f"{__name__}.{module.name}"), "ALGORITHMS", ()):
+                register(algorithm)
+
+
+_register_own()
+
+__all__ = ["ABLATIONS", "ALGORITHMS", "Algorithm", "display_name", "get", "num_iterations", "register"]

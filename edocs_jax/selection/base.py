@@ -23,23 +23,26 @@ An :class:`Algorithm` is a NamedTuple of small pure functions, in the manner of 
 - ``hosts``: the names of other algorithms that are this one with other ``run_data`` (NSR-ES
   hosts Vanilla ES: novelty weight 0, one agent), whose runs can share its program.
 
-Its ``name`` and its ``ablations`` (the config fields of the paper's ablations, Appendix
-A.2, that it honours: ``"fixed_lambda"``, ``"clustering"``) are listed in
-``edocs_jax.config.ALGORITHM_ABLATIONS``, the one list of the valid names, which ``Config``
-checks at construction: it rejects an unknown algorithm, and an ablation set for an
-algorithm that would ignore it.
+What names it, on the algorithm itself:
 
-The loop (``edocs_jax.loop``) is the same for every algorithm; registering a new one is its
-name in ``ALGORITHM_ABLATIONS`` and its ``Algorithm`` in ``edocs_jax.selection.IMPLEMENTATIONS``;
-``edocs_jax.selection.ALGORITHMS`` is built from the two, and says at import if they disagree.
+- ``name``: the ``Config.algo`` that runs it (lower case, letters, digits and ``_``);
+- ``display_name``: how results, plots and the command line name it (the paper's spelling,
+  "EDO-CS"); empty: its ``name``;
+- ``ablations``: the Config fields of the paper's ablations (Appendix A.2) that it honours,
+  of ``edocs_jax.config.ABLATIONS`` (``"fixed_lambda"``: Table 5's fixed λ; ``"clustering"``: Figure 5's
+  clusterings); ``Config`` rejects an ablation set for an algorithm that would ignore it.
+
+The loop (``edocs_jax.loop``) is the same for every algorithm. A module of
+``edocs_jax.selection`` joins the registry by declaring ``ALGORITHMS``, the tuple of the
+algorithms it implements (found when the package is imported); an algorithm defined
+elsewhere joins with ``edocs_jax.selection.register``. ``Config``, the command line, the
+sweep and the paper runner read their names, display names and ablations from the registry.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from typing import Any, NamedTuple
-
-from edocs_jax.config import ALGORITHM_ABLATIONS
 
 
 def num_selected(config: Any) -> int:
@@ -68,11 +71,13 @@ class Algorithm(NamedTuple):
     scale_gradients: Callable[..., Any] | None = None
     run_data: Callable[[Any], Any] | None = None
     hosts: tuple[str, ...] = ()
+    display_name: str = ""
+    ablations: tuple[str, ...] = ()
 
     @property
-    def ablations(self) -> tuple[str, ...]:
-        """The ablation fields of Config that this algorithm honours."""
-        return ALGORITHM_ABLATIONS[self.name]
+    def label(self) -> str:
+        """How results name it: its ``display_name``, or its ``name`` where it has none."""
+        return self.display_name or self.name
 
 
 def num_iterations(algorithm: Algorithm, config: Any) -> int:

@@ -67,4 +67,7 @@ def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offs
     return common.grid_insert_hook(ctx, state, offspring)
 
 
-ALGORITHM = Algorithm(name="cvt_es", init=init, select=select, update=update, insert=common.grid_insert_hook)
+ALGORITHMS = (
+    Algorithm(name="cvt_es", display_name="CVT-ES", init=init, select=select, update=update,
+              insert=common.grid_insert_hook),
+)

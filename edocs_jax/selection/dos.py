@@ -188,6 +188,8 @@ def make_select(kind: str) -> Callable[[Context, LoopState, jax.Array], Selectio
 def _algorithm(kind: str) -> Algorithm:
     return Algorithm(
         name=f"edo_dos_{kind}",
+        display_name=f"EDO-DOS ({kind})",
+        ablations=("fixed_lambda",),
         select=make_select(kind),
         update=edocs.update,
     )
@@ -195,3 +197,4 @@ def _algorithm(kind: str) -> Algorithm:
 
 PAIR = _algorithm("pair")
 DET = _algorithm("det")
+ALGORITHMS = (PAIR, DET)

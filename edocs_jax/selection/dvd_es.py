@@ -101,6 +101,7 @@ def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offs
     return state.replace(algo=DvDState(population, bandit))
 
 
-ALGORITHM = Algorithm(
-    name="dvd_es", init=init, select=select, update=update, diversity=diversity, scale_gradients=normalize_gradients
+ALGORITHMS = (
+    Algorithm(name="dvd_es", display_name="DvD-ES", ablations=("fixed_lambda",), init=init, select=select,
+              update=update, diversity=diversity, scale_gradients=normalize_gradients),
 )

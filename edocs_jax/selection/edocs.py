@@ -112,4 +112,7 @@ def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offs
     return state.replace(bandit=bandit_lib.update(state.bandit, selection.arms, gains))
 
 
-ALGORITHM = Algorithm(name="edocs", select=select, update=update)
+ALGORITHMS = (
+    Algorithm(name="edocs", display_name="EDO-CS", ablations=("fixed_lambda", "clustering"), select=select,
+              update=update),
+)

@@ -112,6 +112,7 @@ def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offs
     return common.grid_insert_hook(ctx, state, offspring)
 
 
-ALGORITHM = Algorithm(
-    name="me_es", init=init, select=select, update=update, diversity=diversity, insert=common.grid_insert_hook
+ALGORITHMS = (
+    Algorithm(name="me_es", display_name="ME-ES", init=init, select=select, update=update, diversity=diversity,
+              insert=common.grid_insert_hook),
 )

@@ -112,8 +112,9 @@ def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offs
     return state.replace(algo=NSRState(population, log, algo.run))
 
 
-ALGORITHM = Algorithm(
+ALGORITHMS = (Algorithm(
     name="nsr_es",
+    display_name="NSR-ES",
     num_parents=one_parent,
     init=init,
     select=select,
@@ -121,4 +122,4 @@ ALGORITHM = Algorithm(
     diversity=diversity,
     run_data=run_data,
     hosts=("vanilla_es",),
-)
+),)

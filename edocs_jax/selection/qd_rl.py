@@ -100,4 +100,4 @@ def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offs
     return insert_archive(ctx, state, offspring)
 
 
-ALGORITHM = Algorithm(name="qd_rl", select=select, update=update)
+ALGORITHMS = (Algorithm(name="qd_rl", display_name="QD-RL", select=select, update=update),)

@@ -32,4 +32,7 @@ def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offs
     return insert_archive(ctx, state, offspring).replace(algo=population)
 
 
-ALGORITHM = Algorithm(name="vanilla_es", num_parents=one_parent, init=init, select=select, update=update)
+ALGORITHMS = (
+    Algorithm(name="vanilla_es", display_name="Vanilla ES", num_parents=one_parent, init=init, select=select,
+              update=update),
+)

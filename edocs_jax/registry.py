@@ -1,0 +1,28 @@
+"""The registry of algorithms by name, which ``edocs_jax.selection`` fills (its modules'
+``ALGORITHMS``, and ``edocs_jax.selection.register``) and everything else reads: ``Config``
+checks ``algo`` and the ablations against it, the command line offers its names, results name
+each algorithm by its display name.
+
+It lives apart from the algorithms, with no import of its own, because they read a Config:
+``edocs_jax.config`` can import it where it could not import ``edocs_jax.selection``. Importing
+any part of the package imports ``edocs_jax.selection`` first (the package's ``__init__``),
+so it is full before a Config is made.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+ALGORITHMS: dict[str, Any] = {}
+"""Every registered ``edocs_jax.selection.Algorithm`` by name: the package's own, in the order
+of their modules' names, then any registered later."""
+
+
+def display_name(name: str) -> str:
+    """How results name the algorithm ``name`` (``edocs`` -> EDO-CS): its ``display_name``, or
+    its name where it has none; a name not registered (an older run's) as it is."""
+    algorithm = ALGORITHMS.get(name)
+    return name if algorithm is None else (algorithm.display_name or name)
+
+
+__all__ = ["ALGORITHMS", "display_name"]
