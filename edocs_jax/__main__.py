@@ -449,7 +449,6 @@ def run_one(
     check_devices(resolved)
     print(budget_line(resolved), flush=True)
     try:
-        raise_if_signalled()
         result = train(config, env, resume=resume)
     except CheckpointError as error:
         raise UsageError(str(error)) from None
@@ -594,59 +593,38 @@ def main(argv: list[str] | None = None) -> None:
 def run(argv: list[str] | None = None) -> Path:
     """Parses the command line, runs it, prints the summary; returns the results folder.
 
-    SIGTERM is turned into the exception that Ctrl-C raises, so that both stop the run
-    the same way (:class:`edocs_jax.driver.RunInterrupted`, raised between chunks, where the
-    loop saves a checkpoint first) and neither prints a traceback."""
+    Ctrl-C (SIGINT) and SIGTERM stop the run the same way (:mod:`edocs_jax.stopping`): in its
+    loop after the chunk, saved; while it compiles at once; either way in one line, with the
+    shell's status and no traceback, and a second signal changes nothing."""
+    from edocs_jax.stopping import StopGuard
+
+    at_once = argv is None  # the process's own command line, not a caller's list
     argv = sys.argv[1:] if argv is None else list(argv)
-    previous = terminate_as_interrupt()
-    try:
-        return _main(argv)
-    except UsageError as error:
-        usage_error(str(error))
-        raise SystemExit(2) from None
-    except Stopped as stopped:
-        print(stopped_line(stopped, argv), file=sys.stderr, flush=True)
-        raise SystemExit(128 + stopped.signum) from None  # the shell's status: 130 for SIGINT, 143 for SIGTERM
-    except KeyboardInterrupt as error:  # outside a run: before it, or while writing its results
-        signum = getattr(error, "signum", signal.SIGINT)
-        print(f"Stopped by {signal.Signals(signum).name}.", file=sys.stderr, flush=True)
-        raise SystemExit(128 + signum) from None
-    finally:
-        for signum, handler in (previous or {}).items():
-            signal.signal(signum, handler)
+    with StopGuard(raise_at_once=True):
+        try:
+            return _main(argv)
+        except UsageError as error:
+            usage_error(str(error))
+            raise SystemExit(2) from None
+        except Stopped as stopped:
+            leave(stopped_line(stopped, argv), 128 + stopped.signum, at_once)  # 130 for SIGINT, 143 for SIGTERM
+        except KeyboardInterrupt as error:  # outside a run: before it, or while writing its results
+            signum = getattr(error, "signum", signal.SIGINT)
+            leave(f"Stopped by {signal.Signals(signum).name}.", 128 + signum, at_once)
+    raise AssertionError("unreachable")  # leave() always exits
 
 
-# The signals this process got (interrupt's note): a raise that landed in a garbage-collection
-# callback (XLA has one) was dropped by Python, and raise_if_signalled raises it again.
-SIGNALLED: list[int] = []
+def leave(line: str, code: int, at_once: bool) -> None:
+    """Prints ``line`` on stderr and ends with status ``code``: ``SystemExit``, or with
+    ``at_once`` (a process's own command line) ``os._exit`` after flushing when a run stopped
+    mid-compile left its work running on a thread, which a normal exit would wait for."""
+    from edocs_jax import stopping
 
-
-def terminate_as_interrupt() -> Any:
-    """Makes SIGTERM, and Ctrl-C (SIGINT), raise :class:`~edocs_jax.driver.RunInterrupted`
-    and note the signal in :data:`SIGNALLED`; the handlers it replaces (None off the main
-    thread, where it cannot)."""
-    import threading
-
-    SIGNALLED.clear()
-    if threading.current_thread() is not threading.main_thread():
-        return None
-
-    def interrupt(signum: int, frame: Any) -> None:
-        from edocs_jax.driver import RunInterrupted
-
-        SIGNALLED.append(signum)
-        raise RunInterrupted(signum)
-
-    previous = {signum: signal.signal(signum, interrupt) for signum in (signal.SIGTERM, signal.SIGINT)}
-    return {signum: signal.SIG_DFL if handler is None else handler for signum, handler in previous.items()}
-
-
-def raise_if_signalled() -> None:
-    """Raises the signal this process got, if any (its first raise may have been dropped)."""
-    if SIGNALLED:
-        from edocs_jax.driver import RunInterrupted
-
-        raise RunInterrupted(SIGNALLED[-1])
+    print(line, file=sys.stderr, flush=True)
+    if at_once and stopping.working():
+        sys.stdout.flush()
+        os._exit(code)
+    raise SystemExit(code) from None
 
 
 def join_processes(args: Main) -> None:

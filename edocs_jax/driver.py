@@ -3,16 +3,17 @@
 One host loop runs a run of one seed and seeds vmapped together (``edocs_jax.api``'s
 ``train``, ``train_seeds`` and ``train_variants`` all call it). In order:
 
-1. build the program (:mod:`edocs_jax.program`) and open the checkpoint folder;
-2. restore the latest checkpoint (:func:`restore_run`), or warm up while the loop's program
-   compiles in a second thread (:func:`start_run`, :func:`compile_in_background`);
-3. run the compiled chunks; after each one the host keeps its metrics rows, dispatches the
-   next chunk, and only then does its own work while the device computes: the checkpoint
-   when due (:func:`save_due`, :func:`save_checkpoint`, of a copy of the state), the JSONL
-   and TensorBoard streams, the progress bar;
-4. SIGINT (Ctrl-C) and SIGTERM: while building and compiling they stop the run at once
-   (:class:`CompileSignals`); in the loop they end it after the chunk that is running,
-   saved (:class:`StopSignals`), and raise :class:`RunInterrupted`.
+1. :func:`prepare`, on a thread of its own: build the program (:mod:`edocs_jax.program`),
+   open the checkpoint folder, restore the latest checkpoint (:func:`restore_run`) or warm
+   up while the loop's program compiles in a second thread (:func:`start_run`,
+   :func:`compile_in_background`);
+2. :func:`run_loop`: run the compiled chunks; after each one the host keeps its metrics
+   rows, dispatches the next chunk, and only then does its own work while the device
+   computes: the checkpoint when due (:func:`save_due`, :func:`save_checkpoint`, of a copy
+   of the state), the JSONL and TensorBoard streams, the progress bar;
+3. SIGINT (Ctrl-C) and SIGTERM (:class:`~edocs_jax.stopping.StopGuard`): while the run
+   prepares, the main thread, which only waits, stops it at once; in the loop they end it
+   after the chunk that is running, saved, and raise :class:`RunInterrupted`.
 
 The one-seed case drives the un-vmapped program (and the sharded one of
 ``Config.devices``), so that its results stay those of a single run bit for bit.
@@ -22,8 +23,6 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
-import signal
-import threading
 import time
 from collections.abc import Callable, Sequence
 from typing import Any, Literal
@@ -47,6 +46,7 @@ from edocs_jax.metrics import (
 )
 from edocs_jax.program import build, make_chunk, run_variants
 from edocs_jax.state import Context, LoopState
+from edocs_jax.stopping import RunInterrupted, StopGuard, in_thread
 
 # -- restoring or starting, compiling ----------------------------------------------------------
 
@@ -195,107 +195,6 @@ def seeds_signature(
 
 
 
-# -- signals -----------------------------------------------------------------------------------
-
-
-class RunInterrupted(KeyboardInterrupt):
-    """A run stopped by SIGINT (Ctrl-C) or SIGTERM (a scheduler's preemption).
-
-    ``signum``: the signal; ``iteration``: the iterations done when it stopped, of
-    ``total``; ``checkpoint_dir``: the folder holding the checkpoint of that iteration
-    (None: nothing was saved, when the run has no checkpoint folder or a second signal
-    asked to stop at once). A KeyboardInterrupt, so that code handling Ctrl-C handles it.
-    """
-
-    def __init__(
-        self, signum: int, iteration: int | None = None, total: int | None = None, checkpoint_dir: str | None = None
-    ):
-        self.signum, self.iteration, self.total, self.checkpoint_dir = signum, iteration, total, checkpoint_dir
-        where = "" if iteration is None else f" at iteration {iteration} of {total}"
-        saved = (
-            f"; its checkpoint is in {checkpoint_dir}: resume=True continues it"
-            if checkpoint_dir is not None
-            else "; nothing was saved"
-        )
-        super().__init__(f"run stopped by {signal.Signals(signum).name}{where}{saved}")
-
-    @property
-    def exit_code(self) -> int:
-        """The shell's status for a process ended by the signal: 130 (SIGINT), 143 (SIGTERM)."""
-        return 128 + self.signum
-
-class StopSignals:
-    """A ``with`` block in which SIGINT and SIGTERM ask the run to stop after its chunk.
-
-    The first signal is only noted (``received``): the loop ends the chunk that is running,
-    saves a checkpoint and raises :class:`RunInterrupted`, so a Ctrl-C never cuts a chunk or
-    a save short. A second signal raises :class:`RunInterrupted` at once, without saving,
-    for a user who will not wait for a long chunk. Signal handlers can only be set on the
-    main thread; elsewhere (a sweep's worker threads) the block changes nothing.
-    """
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __init__(self, enabled: bool = True):
-        self.enabled = enabled and threading.current_thread() is threading.main_thread()
-        self.received: int | None = None
-        self.previous: dict[int, Any] = {}
-
-    def __enter__(self) -> StopSignals:
-        if self.enabled:
-            for signum in self.SIGNALS:
-                self.previous[signum] = signal.signal(signum, self._handle)
-        return self
-
-    def _handle(self, signum: int, frame: Any) -> None:
-        if self.received is not None:
-            self._restore()
-            raise RunInterrupted(signum)
-        self.received = signum
-
-    def _restore(self) -> None:
-        for signum, handler in self.previous.items():
-            signal.signal(signum, signal.SIG_DFL if handler is None else handler)  # None: set outside Python
-        self.previous = {}
-
-    def __exit__(self, *exc: Any) -> None:
-        self._restore()
-
-class CompileSignals(StopSignals):
-    """A ``with`` block around a run's compiling in which SIGINT and SIGTERM stop the run.
-
-    The handler raises :class:`RunInterrupted` at once, and also notes the signal: a signal
-    that lands while Python runs a garbage-collection callback (XLA registers one, and
-    compiling collects) raises inside it, where Python prints the exception and drops it,
-    and the run would go on as if no Ctrl-C had come. :meth:`check`, called between the
-    compiling's steps, raises it again then. On other threads than the main one the block
-    changes nothing (no handler can be set there)."""
-
-    def _handle(self, signum: int, frame: Any) -> None:
-        self.received = signum
-        raise RunInterrupted(signum)
-
-    def check(self) -> None:
-        """Raises :class:`RunInterrupted` if a signal came (its first raise may have been dropped)."""
-        if self.received is not None:
-            raise RunInterrupted(self.received)
-
-    def wait(self, future: concurrent.futures.Future, poll_s: float = 0.25) -> Any:
-        """``future``'s result, checking for a signal while it is not done."""
-        while True:
-            self.check()
-            try:
-                return future.result(timeout=poll_s)
-            except concurrent.futures.TimeoutError:
-                continue
-
-    def close(self) -> None:
-        """Gives the signals back to the handlers there were (again: nothing), before the
-        block ends: the loop's own :class:`StopSignals` takes them over."""
-        self._restore()
-
-
-
 # -- the loop ----------------------------------------------------------------------------------
 
 
@@ -352,14 +251,15 @@ def drive(
     on_rows: Callable[[dict[str, np.ndarray]], None] | None = None,
 ) -> Driven:
     """Runs a run to its end (or to a stop): the host loop of :func:`edocs_jax.train` and
-    :func:`train_seeds`.
+    :func:`edocs_jax.train_seeds`.
 
     ``seeds``: None for one run of ``config.seed``, whose programs are the un-vmapped ones
     (sharded over ``config.devices``), so its results are a single run's bit for bit; a
-    tuple for the seeds vmapped together, whose chunk length divides the budget (see the
-    module's docstring). The program compiles in the background while the warm-up runs
-    (:func:`start_run`), or the run continues from its checkpoint
-    (:func:`restore_run`).
+    tuple for the seeds vmapped together. The program compiles in the background while the
+    warm-up runs (:func:`start_run`), or the run continues from its checkpoint
+    (:func:`restore_run`); all of that runs on a thread of its own (:func:`prepare`), so
+    that a SIGINT or SIGTERM stops the run at once, mid-compile too (:class:`RunInterrupted`,
+    nothing saved).
 
     After every chunk, in this order: the metrics rows are kept and passed to ``on_rows(rows)``
     (the chunk's rows: (iterations, ...) per name, or (iterations, S, ...) with ``seeds``);
@@ -369,41 +269,64 @@ def drive(
     at the end (of a copy of the state as the chunk left it); the rows are streamed to JSONL
     and TensorBoard; the progress bar moves, and ``progress(latest)`` gets the latest row. A
     crash in the host's part loses only the chunk in flight: the last checkpoint is whole
-    (orbax commits a step by renaming its finished folder). A SIGINT or SIGTERM during the loop (with a
-    checkpoint folder) stops it as ``on_chunk`` does, then raises :class:`RunInterrupted`.
+    (orbax commits a step by renaming its finished folder). A SIGINT or SIGTERM during the
+    loop stops it as ``on_chunk`` does (saved, with a checkpoint folder), then raises
+    :class:`RunInterrupted`; a second one changes nothing (:mod:`edocs_jax.stopping`).
 
-    ``arms``: with ``seeds``, the bandit's arms of each run (:func:`train_variants`); None:
-    ``config``'s (``edocs_jax.config.bandit_arms``) for every run. ``algos``: with ``seeds``,
-    each run's algorithm, ``config.algo`` or one it hosts (``Algorithm.hosts``), whose
-    ``run_data`` the run starts from; None: ``config.algo`` for every run.
+    ``arms``: with ``seeds``, the bandit's arms of each run (:func:`edocs_jax.train_variants`);
+    None: ``config``'s (``edocs_jax.config.bandit_arms``) for every run. ``algos``: with
+    ``seeds``, each run's algorithm, ``config.algo`` or one it hosts (``Algorithm.hosts``),
+    whose ``run_data`` the run starts from; None: ``config.algo`` for every run.
     """
     check_resume(config, resume)
     started = time.perf_counter()
-    # From here to the loop (building, tracing, compiling) a signal stops the run; the loop's
-    # own block (StopSignals) then lets a chunk end first.
-    with CompileSignals() as interrupts:
-        return _drive(config, env, resume, seeds, on_chunk, progress, arms, algos, on_rows, started, interrupts)
+    with StopGuard() as guard:
+        with CompileNotice(enabled=not config.quiet):
+            prepared = guard.wait(
+                in_thread("edocs-prepare", prepare, config, env, resume, seeds, arms, algos, started)
+            )
+        return run_loop(prepared, guard, on_chunk, progress, on_rows)
 
-def _drive(
+
+@dataclasses.dataclass
+class Prepared:
+    """A run ready for its loop (:func:`prepare`): the resolved config, the compiled chunk, the
+    state to start from and its metrics so far, the checkpoint store, the opened sinks."""
+
+    ctx: Context
+    seeds: tuple[int, ...] | None
+    store: checkpoint_lib.Checkpointer | None
+    signature: dict | None
+    restored: checkpoint_lib.Restored | None
+    state: LoopState
+    history: MetricsHistory
+    chunk: Callable
+    sinks: list[Any]
+    timings: dict[str, float]
+
+    def close(self) -> None:
+        for sink in self.sinks:
+            sink.close()
+        if self.store is not None:
+            self.store.close()
+
+
+def prepare(
     config: Config,
     env: Any,
     resume: bool | Literal["auto"],
     seeds: tuple[int, ...] | None,
-    on_chunk: Callable[[int, LoopState], bool | None] | None,
-    progress: Callable[[dict], None] | None,
     arms: Sequence[Sequence[float]] | None,
     algos: Sequence[str] | None,
-    on_rows: Callable[[dict[str, np.ndarray]], None] | None,
     started: float,
-    interrupts: CompileSignals,
-) -> Driven:
-    """:func:`drive`'s body, with its signals block ``interrupts`` open until the loop starts."""
+) -> Prepared:
+    """Everything before :func:`drive`'s loop: build the program, open the checkpoint folder
+    and the TensorBoard sink, restore or warm up, compile the chunk."""
     seeds_axis = seeds is not None
     if seeds_axis:
         config = config.replace(seed=seeds[0])
     ctx, algorithm = build(config, env, num_seeds=len(seeds) if seeds_axis else 1)
-    interrupts.check()
-    config, total = ctx.config, ctx.num_iterations
+    config = ctx.config
     timings: dict[str, float] = {"build_s": time.perf_counter() - started}
     if seeds_axis:
         # Exactly the keys a one-seed run makes from each seed.
@@ -426,11 +349,9 @@ def _drive(
         config.checkpoint_dir, config.checkpoint_keep
     )
     sinks: list[Any] = []
-    bar = None
     try:
         # In a run of several processes only process 0 writes the metrics and shows progress.
-        writer = sharding_lib.is_writer()
-        if config.tensorboard_dir is not None and writer:  # opened first: a missing package fails before compiling
+        if config.tensorboard_dir is not None and sharding_lib.is_writer():  # a missing package fails before compiling
             sinks.append(
                 SeedsTensorBoardSink(config.tensorboard_dir, seeds)
                 if seeds_axis
@@ -440,17 +361,38 @@ def _drive(
         if store is not None:
             signature = seeds_signature(ctx, seeds, arms, algos) if seeds_axis else checkpoint_lib.run_signature(ctx)
         abstract_state = lambda: jax.eval_shape(warm_fn, keys)  # noqa: E731
-        with CompileNotice(enabled=not config.quiet):
-            restored = restore_run(store, signature, resume, keys, abstract_state, chunk_fn, timings, seeds_axis)
-            interrupts.check()
-            state, history, compiling = start_run(ctx, warm_fn, chunk_fn, keys, restored, timings)
-            done = last_saved = iterations_done(state, seeds_axis)
-            chunk = interrupts.wait(compiling)
-            interrupts.check()
-            interrupts.close()
-        timings["to_compiled_loop_s"] = time.perf_counter() - started
+        restored = restore_run(store, signature, resume, keys, abstract_state, chunk_fn, timings, seeds_axis)
+        state, history, compiling = start_run(ctx, warm_fn, chunk_fn, keys, restored, timings)
+        chunk = compiling.result()
+    except BaseException:
+        for sink in sinks:
+            sink.close()
+        if store is not None:
+            store.close()
+        raise
+    timings["to_compiled_loop_s"] = time.perf_counter() - started
+    return Prepared(ctx, seeds, store, signature, restored, state, history, chunk, sinks, timings)
+
+
+def run_loop(
+    prepared: Prepared,
+    guard: StopGuard,
+    on_chunk: Callable[[int, LoopState], bool | None] | None,
+    progress: Callable[[dict], None] | None,
+    on_rows: Callable[[dict[str, np.ndarray]], None] | None,
+) -> Driven:
+    """:func:`drive`'s loop over the compiled chunks of ``prepared``, stopping where ``guard``
+    noted a signal."""
+    ctx, store, signature, history, timings = (
+        prepared.ctx, prepared.store, prepared.signature, prepared.history, prepared.timings)
+    config, total, seeds, seeds_axis = ctx.config, ctx.num_iterations, prepared.seeds, prepared.seeds is not None
+    state, chunk, sinks = prepared.state, prepared.chunk, prepared.sinks
+    bar = None
+    try:
+        done = last_saved = iterations_done(state, seeds_axis)
         # The JSONL stream opens once the loop is ready to run: a run stopped while it
         # compiles leaves no empty metrics file behind.
+        writer = sharding_lib.is_writer()
         if config.metrics_path is not None and writer:
             path, rows = config.metrics_path, history.rows()
             sinks.insert(0, SeedsJsonlSink(path, rows, seeds) if seeds_axis else JsonlSink(path, rows))
@@ -458,68 +400,65 @@ def _drive(
         start = time.perf_counter()
         stop = False
         host_gap = 0.0
-        with StopSignals(enabled=store is not None) as signals:
-            in_flight = chunk(state) if done < total else None
-            while in_flight is not None:
-                state, metrics = in_flight
-                metrics = jax.device_get(metrics)  # waits for the chunk
-                ready = time.perf_counter()
-                kept = iterations_done(state, seeds_axis) - done  # rows past the budget were skipped
-                done += kept
-                rows = chunk_rows(metrics, kept, seeds_axis)
-                history.extend(rows)
-                latest = {k: v[-1] for k, v in rows.items()}
-                timings.setdefault("first_chunk_s", ready - start)
-                if on_rows is not None:
-                    on_rows(rows)
-                asked = on_chunk is not None and bool(on_chunk(done, state))
-                stop = done < total and (asked or signals.received is not None)
-                # A stop saves as the end of the run does, so that a resume loses nothing.
-                end = done if stop else total
-                saving = save_due(store, config, last_saved, done, end)
-                # The next chunk is dispatched before the host's own work (the checkpoint,
-                # the sinks, the bar), which then runs while the device computes; the state
-                # it saves is a copy, since the next chunk takes the state's buffers.
-                saved_state = _keep(state) if saving else None
-                in_flight = chunk(state) if done < total and not stop else None
-                host_gap += time.perf_counter() - ready
-                if saving:
-                    last_saved = save_checkpoint(store, signature, done, saved_state, history, timings)
-                for sink in sinks:
-                    sink.write(rows)
-                if bar is not None:
-                    bar.update(kept, seeds_summary(latest) if seeds_axis else latest)
-                if progress is not None:
-                    progress(latest)
-            timings["host_gap_s"] = host_gap
-            timings["loop_s"] = time.perf_counter() - start
-            if stop and signals.received is not None:
-                raise RunInterrupted(signals.received, done, total, None if store is None else str(store.directory))
+        in_flight = chunk(state) if done < total else None
+        while in_flight is not None:
+            state, metrics = in_flight
+            metrics = jax.device_get(metrics)  # waits for the chunk
+            ready = time.perf_counter()
+            kept = iterations_done(state, seeds_axis) - done  # rows past the budget were skipped
+            done += kept
+            rows = chunk_rows(metrics, kept, seeds_axis)
+            history.extend(rows)
+            latest = {k: v[-1] for k, v in rows.items()}
+            timings.setdefault("first_chunk_s", ready - start)
+            if on_rows is not None:
+                on_rows(rows)
+            asked = on_chunk is not None and bool(on_chunk(done, state))
+            stop = done < total and (asked or guard.received is not None)
+            # A stop saves as the end of the run does, so that a resume loses nothing.
+            end = done if stop else total
+            saving = save_due(store, config, last_saved, done, end)
+            # The next chunk is dispatched before the host's own work (the checkpoint,
+            # the sinks, the bar), which then runs while the device computes; the state
+            # it saves is a copy, since the next chunk takes the state's buffers.
+            saved_state = _keep(state) if saving else None
+            in_flight = chunk(state) if done < total and not stop else None
+            host_gap += time.perf_counter() - ready
+            if saving:
+                last_saved = save_checkpoint(store, signature, done, saved_state, history, timings)
+            for sink in sinks:
+                sink.write(rows)
+            if bar is not None:
+                bar.update(kept, seeds_summary(latest) if seeds_axis else latest)
+            if progress is not None:
+                progress(latest)
+        timings["host_gap_s"] = host_gap
+        timings["loop_s"] = time.perf_counter() - start
+        if stop and guard.received is not None:
+            raise RunInterrupted(guard.received, done, total, None if store is None else str(store.directory))
     finally:
-        for sink in sinks:
-            sink.close()
         if bar is not None:
             bar.close()
-        if store is not None:
-            store.close()
+        prepared.close()
     return Driven(
         state=state,
         metrics=history.rows(),
         config=config,
         timings=timings,
-        resumed_from=None if restored is None else restored.step,
+        resumed_from=None if prepared.restored is None else prepared.restored.step,
         finished=done == total,
     )
 
 
 __all__ = [
-    "CompileSignals",
     "Driven",
+    "Prepared",
     "RunInterrupted",
-    "StopSignals",
     "check_resume",
     "drive",
+    "prepare",
     "restore_run",
+    "run_loop",
     "save_checkpoint",
     "save_due",
     "seeds_signature",

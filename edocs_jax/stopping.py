@@ -95,7 +95,7 @@ class StopGuard:
 
     def _handle(self, signum: int, frame: Any) -> None:
         _NOTED.append(signum)
-        if self.raise_at_once and not self._raised:
+        if self.raise_at_once and not self._raised and len(_NOTED) == 1:  # the first signal only
             self._raised = True
             raise RunInterrupted(signum)
 

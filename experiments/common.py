@@ -94,26 +94,22 @@ def package_versions(names: Iterable[str] = ("jax", "jaxlib", "brax", "mujoco", 
 
 def run_stoppable(main: Callable[[], object]) -> None:
     """Runs a script's ``main()`` so that Ctrl-C and SIGTERM end it in one line, with the
-    shell's status (130, 143) and no traceback.
+    shell's status (130, 143) and no traceback (:mod:`edocs_jax.stopping`).
 
     The run in progress finishes its chunk and saves first (``edocs_jax.driver.drive``); the
     line says where its checkpoint is and gives the command that goes on, with the interpreter
     that ran this one (so that it works as printed in a shell without the virtualenv active):
     the same command, which skips what is finished and continues what was saved."""
-    from edocs_jax.__main__ import terminate_as_interrupt
+    from edocs_jax.__main__ import leave
+    from edocs_jax.stopping import StopGuard
 
-    previous = terminate_as_interrupt()  # SIGINT and SIGTERM raise RunInterrupted, noted if dropped
-    try:
-        main()
-    except KeyboardInterrupt as error:
-        signum = getattr(error, "signum", signal.SIGINT)
-        saved = getattr(error, "checkpoint_dir", None)
-        where = f"the run in progress is saved in {saved}" if saved else "the run in progress was not saved"
-        again = shlex.join([sys.executable, *sys.argv])
-        print(f"Stopped by {signal.Signals(signum).name}; {where}, finished runs are kept. Continue with: {again}",
-              file=sys.stderr, flush=True)
-        raise SystemExit(128 + signum) from None
-    finally:
-        for signum, handler in (previous or {}).items():
-            signal.signal(signum, handler)
-
+    with StopGuard(raise_at_once=True):
+        try:
+            main()
+        except KeyboardInterrupt as error:
+            signum = getattr(error, "signum", signal.SIGINT)
+            saved = getattr(error, "checkpoint_dir", None)
+            where = f"the run in progress is saved in {saved}" if saved else "the run in progress was not saved"
+            again = shlex.join([sys.executable, *sys.argv])
+            leave(f"Stopped by {signal.Signals(signum).name}; {where}, finished runs are kept. Continue with: {again}",
+                  128 + signum, at_once=True)

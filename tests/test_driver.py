@@ -145,24 +145,27 @@ def test_a_signal_ends_the_chunk_saves_and_the_run_resumes(reference, tmp_path, 
     assert_same_run(reference, resumed)
 
 
-def test_a_second_signal_stops_at_once_without_saving(tmp_path):
+def test_a_second_signal_changes_nothing_the_chunk_still_ends_saved(tmp_path):
     config = Config(**TINY, checkpoint_dir=str(tmp_path / "ck"))
     with pytest.raises(RunInterrupted) as stop:
         edocs_jax.train(config, on_chunk=send(signal.SIGINT, times=2))
-    assert stop.value.checkpoint_dir is None and stop.value.iteration is None
-    assert checkpoint.steps(config.checkpoint_dir) == []
+    assert (stop.value.signum, stop.value.iteration) == (signal.SIGINT, 2)
+    assert stop.value.checkpoint_dir == str(Path(config.checkpoint_dir).absolute())
+    assert checkpoint.steps(config.checkpoint_dir) == [2]
 
 
-def test_without_a_checkpoint_folder_ctrl_c_is_the_usual_keyboard_interrupt():
-    # Python's own handler, whatever an earlier test in this worker left in place: the run
-    # must leave it alone.
+def test_without_a_checkpoint_folder_a_signal_still_ends_the_chunk_with_nothing_saved():
+    # Whatever an earlier test in this worker left in place, the run sets its own handlers and
+    # gives them back.
     previous = signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
-        with pytest.raises(KeyboardInterrupt) as stop:
-            edocs_jax.train(Config(**TINY), on_chunk=send(signal.SIGINT))
+        with pytest.raises(RunInterrupted) as stop:
+            edocs_jax.train(Config(**TINY), on_chunk=send(signal.SIGTERM))
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
     finally:
         signal.signal(signal.SIGINT, previous)
-    assert type(stop.value) is KeyboardInterrupt  # at once, from Python's own handler
+    assert (stop.value.signum, stop.value.iteration, stop.value.checkpoint_dir) == (signal.SIGTERM, 2, None)
+    assert "nothing was saved" in str(stop.value)
 
 
 def test_the_default_interval_saves_a_run_of_120_iterations_by_iteration_20():
@@ -299,39 +302,87 @@ def test_overwrite_replaces_an_unfinished_runs_checkpoints(tmp_path, monkeypatch
     assert not (folder / "10").exists()  # the folder itself is made again, empty, for the new run
 
 
-@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
-def test_a_ctrl_c_dropped_inside_a_gc_callback_still_stops_the_compiling():
-    """A Ctrl-C while a run compiles can land in a garbage-collection callback (XLA has one),
-    where Python drops the exception it raises: the run would compile on and train to its end.
-    The compiling's block notes the signal and raises it again between steps."""
+def test_a_signal_inside_a_gc_callback_raises_nothing_there_and_still_stops_the_run():
+    """A Ctrl-C while a run compiles can land in a garbage-collection callback (XLA has one).
+    A handler that raised there would have its exception dropped (the run compiles on) or,
+    from a callback that C++ made, thrown through C++ (SIGABRT). The guard's handler only notes
+    the signal; the waiting thread raises it."""
     import concurrent.futures
     import gc
 
-    from edocs_jax.driver import CompileSignals, RunInterrupted
+    from edocs_jax.stopping import StopGuard
 
     previous = signal.getsignal(signal.SIGINT)
-    fired = []
+    fired, raised = [], []
 
     def callback(phase, info):
         if phase == "start" and not fired:
             fired.append(True)
-            os.kill(os.getpid(), signal.SIGINT)
-            for _ in range(1000):  # the handler runs here, inside the callback, and its raise is dropped
-                pass
+            try:
+                os.kill(os.getpid(), signal.SIGINT)
+                for _ in range(1000):  # the handler runs here, inside the callback
+                    pass
+            except BaseException as error:  # noqa: BLE001 - what a raising handler would throw
+                raised.append(error)
 
     gc.callbacks.append(callback)
     try:
-        with CompileSignals() as interrupts:
+        with StopGuard() as guard:
             gc.collect()
-            assert fired and interrupts.received == signal.SIGINT  # the run did not stop by itself
+            assert fired and not raised and guard.received == signal.SIGINT
+            pending = concurrent.futures.Future()  # a compile that never ends
             with pytest.raises(RunInterrupted) as stop:
-                interrupts.check()
+                guard.wait(pending)
     finally:
         gc.callbacks.remove(callback)
     assert stop.value.signum == signal.SIGINT and stop.value.exit_code == 130
     assert signal.getsignal(signal.SIGINT) is previous
-    # Waiting on the loop's compile returns its result when no signal came.
-    with CompileSignals() as interrupts:
+    # Waiting on work returns its result when no signal came.
+    with StopGuard() as guard:
         done = concurrent.futures.Future()
         done.set_result("compiled")
-        assert interrupts.wait(done) == "compiled"
+        assert guard.wait(done) == "compiled"
+
+
+def test_an_entry_points_guard_raises_the_first_signal_at_once_and_only_notes_the_next():
+    from edocs_jax.stopping import StopGuard
+
+    with StopGuard(raise_at_once=True) as outer:
+        with pytest.raises(RunInterrupted) as first:
+            os.kill(os.getpid(), signal.SIGTERM)
+            for _ in range(10**6):  # the handler raises at the next Python line
+                pass
+        os.kill(os.getpid(), signal.SIGINT)  # while the first is being handled: noted only
+        for _ in range(10**5):
+            pass
+        assert first.value.signum == signal.SIGTERM and outer.received == signal.SIGTERM
+        with StopGuard() as inner:  # a run's guard inside it sees the signals noted so far
+            assert inner.received == signal.SIGTERM
+
+
+@pytest.mark.slow  # CI runs it (.ci/run)
+def test_ctrl_c_twice_while_compiling_stops_the_command_line_at_once_in_one_line(tmp_path):
+    """AntWall takes tens of seconds to build and compile on a CPU: two Ctrl-C's a moment apart
+    in that time end the process within seconds, in one line, exit 130, nothing left behind."""
+    argv = [sys.executable, "-m", "edocs_jax", "--env", "antwall", "--results-dir", str(tmp_path), "--compare", "none"]
+    environment = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu"}
+    child = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=environment,
+                             cwd=tmp_path)
+    try:
+        time.sleep(12)  # building, tracing or compiling by now
+        assert child.poll() is None
+        child.send_signal(signal.SIGINT)
+        sent = time.monotonic()
+        time.sleep(0.3)
+        child.send_signal(signal.SIGINT)
+        out, err = child.communicate(timeout=60)
+        took = time.monotonic() - sent
+    finally:
+        if child.poll() is None:
+            child.kill()
+    assert child.returncode == 130, err[-2000:]
+    assert "Traceback" not in err and "terminate called" not in err and "FATAL" not in err, err[-2000:]
+    stops = [line for line in err.splitlines() if line.startswith("Stopped by")]
+    assert stops == [stops[0]] and stops[0].startswith("Stopped by SIGINT") and "nothing was saved" in stops[0], err
+    assert took < 3.0, f"{took:.1f} s from Ctrl-C to exit"
+    assert list(tmp_path.iterdir()) == []
