@@ -567,3 +567,37 @@ def test_the_action_characterizations_states_are_drawn_without_replacement_while
     # Fewer samples than states: each sample may count more than once.
     states = np.asarray(draw_behaviour_states(jax.random.key(0), samples[:4], 20))
     assert states.shape == (20, 3) and set((states[:, 0] // 3).astype(int).tolist()) <= {0, 1, 2, 3}
+
+
+class EveryEpisodeGoesWrong:
+    """point_maze whose reward is NaN at the first step of every episode."""
+
+    def __init__(self):
+        from edocs_jax import envs
+
+        self.inner = envs.make("point_maze")
+
+    def __getattr__(self, name):
+        return getattr(self.inner, name)
+
+    def step(self, state, action):
+        nxt = self.inner.step(state, action)
+        return nxt.replace(reward=jnp.where(state.obs[0] == state.obs[0], jnp.nan, nxt.reward))
+
+
+def test_the_state_counts_every_non_finite_episode_of_the_warm_up_and_of_each_iteration():
+    """Every episode goes wrong, so the count is the episodes run, counted by hand: the warm-up's
+    l = 6, then per iteration K = 2 parents × T' = 2 generations × 2n = 8 perturbations, and
+    K evaluation episodes: 34. Started from an earlier count of 5, the counts add up."""
+    from edocs_jax.loop import iteration
+    from edocs_jax.program import build
+
+    config = Config(num_selected=2, archive_size=6, generations_per_iteration=2, num_generations=8, num_pairs=4,
+                    episode_length=10, hidden_sizes=(4,), novelty_k=2, quiet=True)
+    ctx, algorithm = build(config, EveryEpisodeGoesWrong())
+    state = jax.jit(lambda key: warm_up(ctx, algorithm, key))(jax.random.key(0))
+    assert int(state.nonfinite) == 6
+    step = jax.jit(lambda s: iteration(ctx, algorithm, s)[0])
+    state = step(state.replace(nonfinite=jnp.asarray(5, jnp.int32)))
+    assert int(state.nonfinite) == 5 + 34
+    assert int(step(state).nonfinite) == 5 + 2 * 34
