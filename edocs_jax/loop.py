@@ -120,7 +120,14 @@ def reproduce(
         )
         rewards = sharding_lib.replicate(ctx.mesh, episodes.returns).reshape(n_parents, 2 * n_pairs)
         descriptors = sharding_lib.replicate(ctx.mesh, episodes.descriptors).reshape(n_parents, 2 * n_pairs, -1)
-        diversity = diversity_fn(ctx, state, selection, descriptors)
+        # Where λ is 0 for every parent (Vanilla ES; a run of λ = 0; ME-ES's exploit
+        # iterations) Div weighs nothing in Eq. (2), and is not computed: the fitness is the
+        # same bit for bit (es.shape makes every score finite, so 0·shape(Div) is 0).
+        diversity = jax.lax.cond(
+            jnp.any(selection.lambdas != 0),
+            lambda: diversity_fn(ctx, state, selection, descriptors),
+            lambda: jnp.zeros(rewards.shape, rewards.dtype),
+        )
         fitness = jax.vmap(es.mixed_fitness, in_axes=(0, 0, 0, None))(
             rewards, diversity, selection.lambdas, config.fitness_shaping
         )

@@ -601,3 +601,35 @@ def test_the_state_counts_every_non_finite_episode_of_the_warm_up_and_of_each_it
     state = step(state.replace(nonfinite=jnp.asarray(5, jnp.int32)))
     assert int(state.nonfinite) == 5 + 34
     assert int(step(state).nonfinite) == 5 + 2 * 34
+
+
+def test_the_diversity_is_computed_only_in_generations_where_some_parent_weighs_it():
+    """Div of Eq. (2) weighs nothing where every parent's λ is 0 (Vanilla ES, a λ = 0 run, ME-ES's
+    exploit iterations): T' = 3 generations call it 3 times when one parent has λ > 0, never
+    when none has. (That the fitness is the same either way: es.shape is finite, 0·finite = 0.)"""
+    from edocs_jax.loop import novelty_diversity, reproduce
+    from edocs_jax.program import build
+
+    config = Config(num_selected=2, archive_size=6, generations_per_iteration=3, num_generations=12, num_pairs=4,
+                    episode_length=10, hidden_sizes=(4,), novelty_k=2, quiet=True)
+    ctx, algorithm = build(config)
+    state = jax.jit(lambda key: warm_up(ctx, algorithm, key))(jax.random.key(0))
+    calls = []
+
+    def counted(ctx, state, selection, descriptors):
+        jax.debug.callback(lambda: calls.append(1))
+        return novelty_diversity(ctx, state, selection, descriptors)
+
+    counting = algorithm._replace(diversity=counted)
+
+    @jax.jit
+    def run(lambdas):
+        selection = common.archive_selection(ctx, state.archive, jnp.asarray([0, 1]), lambdas)
+        return reproduce(ctx, counting, state, selection, jax.random.key(1))
+
+    jax.block_until_ready(run(jnp.asarray([0.0, 0.0])))
+    jax.effects_barrier()
+    assert calls == []
+    jax.block_until_ready(run(jnp.asarray([0.0, 0.5])))
+    jax.effects_barrier()
+    assert len(calls) == 3
