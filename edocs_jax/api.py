@@ -117,8 +117,8 @@ def train(
     the chunk that is running, saves it, and raises
     :class:`~RunInterrupted`; ``resume=True`` continues it.
 
-    This is the one-seed case of the host loop of :func:`edocs_jax.train_seeds`
-    (:func:`drive`), on the un-vmapped program.
+    It runs the host loop of every run (:func:`edocs_jax.driver.drive`) on the un-vmapped program
+    (sharded over ``config.devices``), so its results are a single run's bit for bit.
     """
 
     run = drive(config, env, resume, None, on_chunk=on_chunk, progress=progress)
