@@ -143,6 +143,13 @@ def test_nsga2_fronts_and_crowding_match_a_brute_force():
     np.testing.assert_array_equal(ranks, numpy_fronts(objectives))
     crowding = np.asarray(qd_rl.crowding_distances(jnp.asarray(objectives), jnp.asarray(ranks), valid))
     np.testing.assert_allclose(crowding, numpy_crowding(objectives, ranks), rtol=1e-5)
+    # With ties (rounded scores): Pareto dominance is no worse in every objective and better in
+    # one, so (1, 3) dominates (1, 2); equal rows dominate neither.
+    tied = np.round(rng.normal(size=(30, 2)), 0).astype(np.float32)
+    ranks = np.asarray(qd_rl.nondominated_ranks(jnp.asarray(tied), valid))
+    np.testing.assert_array_equal(ranks, numpy_fronts(tied))
+    hand = jnp.asarray([[1.0, 2.0], [1.0, 3.0], [0.0, 0.0], [2.0, 1.0], [2.0, 1.0]])
+    np.testing.assert_array_equal(qd_rl.nondominated_ranks(hand, jnp.ones(5, bool)), [1, 0, 2, 0, 0])
 
 
 # -- NSR-ES: probability proportional to novelty --------------------------------------
