@@ -1,17 +1,15 @@
-"""Pieces the baselines share: populations, novelty archives, grids, top-k over valid slots.
+"""Pieces the baselines share: populations, selections from a population or the archive,
+top-k over valid slots, the behaviour bounds of a grid and its insertion hook.
 
 - :class:`Population`: K agents that persist across iterations with their own Adam
   states (NSR-ES, DvD-ES), as opposed to archive policies that get a fresh optimiser
   each time they are selected.
-- :class:`BehaviourLog`: the novelty archive of NSR-ES (Conti et al. 2018) and ME-ES
-  (Colas et al. 2020), which holds the behaviour of *every* policy they update. Its
-  capacity is static (the run's number of iterations is known before it starts), so it
-  never has to drop one.
-- grids (CVT-ES, ME-ES): a MAP-Elites container kept in the slots of the loop's
-  :class:`~edocs_jax.containers.archive.Archive`, slot i holding the elite of cell i; a behaviour
-  belongs to the cell of its nearest centroid (a Voronoi cell; for the regular grid of
-  ME-ES the centroids are the cell centres, so this is the usual grid cell, with points
-  outside the bounds going to the nearest border cell).
+- :func:`population_selection`, :func:`archive_selection`: a :class:`~edocs_jax.state.Selection`
+  of agents, or of archive slots with fresh Adam states.
+- :func:`grid_insert_hook`: the ``Algorithm.insert`` of the grid algorithms (CVT-ES, ME-ES),
+  whose grid (:mod:`edocs_jax.containers.grid`) lives in the loop's archive.
+
+The containers themselves (the novelty log, the grid) are in :mod:`edocs_jax.containers`.
 """
 
 from __future__ import annotations
