@@ -107,7 +107,7 @@ def archive_selection(
     )
 
 
-# -- novelty archives ------------------------------------------------------------------
+# -- top-k over valid slots ------------------------------------------------------------
 
 
 def top_k_valid(scores: jax.Array, valid: jax.Array, k: int) -> jax.Array:
