@@ -69,7 +69,7 @@ class StopGuard:
     ``raise_at_once``: an entry point's guard, for code that is plain Python (parsing,
     writing results): the first signal raises :class:`RunInterrupted` where Python runs next,
     later ones are only noted. ``enabled=False``: the block sets no handler (the signals keep
-    Python's own behaviour, KeyboardInterrupt at once).
+    the handlers there are).
     """
 
     def __init__(self, enabled: bool = True, *, raise_at_once: bool = False):
@@ -77,7 +77,6 @@ class StopGuard:
         self.enabled = enabled
         self.raise_at_once = raise_at_once
         self.previous: dict[int, Any] = {}
-        self._raised = False
 
     @property
     def received(self) -> int | None:
@@ -95,8 +94,7 @@ class StopGuard:
 
     def _handle(self, signum: int, frame: Any) -> None:
         _NOTED.append(signum)
-        if self.raise_at_once and not self._raised and len(_NOTED) == 1:  # the first signal only
-            self._raised = True
+        if self.raise_at_once and len(_NOTED) == 1:  # the first signal only: the next are noted
             raise RunInterrupted(signum)
 
     def __exit__(self, *exc: Any) -> None:
@@ -105,8 +103,6 @@ class StopGuard:
                 signal.signal(signum, signal.SIG_DFL if handler is None else handler)  # None: set outside Python
             self.previous = {}
             _OPEN.remove(self)
-            if self.raise_at_once:
-                self._raised = True  # a signal from here on is noted only, by the guard outside (if any)
 
     def check(self) -> None:
         """Raises :class:`RunInterrupted` if a signal was noted."""
