@@ -255,6 +255,13 @@ def test_dvd_gradient_normalisation_matches_numpy_and_is_the_populations():
     # One norm for the population: the agents keep their relative step sizes.
     norms = np.linalg.norm(out, axis=1)
     np.testing.assert_allclose(norms / norms[0], np.linalg.norm(grads, axis=1) / np.linalg.norm(grads[0]), rtol=1e-5)
+    # A population whose gradient has all but vanished (‖g‖ / P of the order of the original's
+    # guard ε = 1e-8): ε bounds the step, and an all-zero gradient stays zero.
+    tiny = np.full((2, 4), 4e-8 / np.sqrt(8.0), np.float32)  # ‖g‖ / P = 1e-8 = ε
+    np.testing.assert_allclose(np.asarray(dvd_es.normalize_gradients(None, jnp.asarray(tiny))),
+                               numpy_dvd_normalized(tiny), rtol=1e-4)
+    zero = np.asarray(dvd_es.normalize_gradients(None, jnp.zeros((2, 4))))
+    assert np.all(zero == 0.0)
 
 
 def test_dvd_es_reproduction_steps_along_the_normalised_population_gradient():
