@@ -346,6 +346,22 @@ def test_dos_genetic_algorithm_finds_the_brute_force_optimum(kind):
     assert sorted(np.asarray(slots).tolist()) == expected
 
 
+def test_dos_crossover_keeps_what_both_parents_share_and_draws_the_rest_from_either():
+    a = jnp.asarray([True, True, True, False, False, False, False, False])
+    b = jnp.asarray([True, False, False, True, True, False, False, False])
+    valid = jnp.ones(8, bool).at[7].set(False)
+    cross = jax.vmap(lambda key, a, b: dos.crossover(key, a, b, valid, 3), in_axes=(0, None, None))
+    children = np.asarray(cross(jax.random.split(jax.random.key(0), 40), a, b))
+    assert np.all(children.sum(1) == 3)
+    assert np.all(children[:, 0])  # the member both hold, always
+    assert not np.any(children[:, 5:])  # nothing neither holds (and never the invalid slot 7)
+    assert set(np.flatnonzero(children[:, 1:5].sum(0))) == {0, 1, 2, 3}  # the rest from either parent
+    # Parents sharing more than K: the child is K of the shared ones.
+    both = jnp.asarray([True, True, True, True, False, False, False, False])
+    children = np.asarray(cross(jax.random.split(jax.random.key(1), 10), both, both))
+    assert np.all(children.sum(1) == 3) and not np.any(children[:, 4:])
+
+
 # -- the clusterings against scikit-learn ---------------------------------------------
 
 
