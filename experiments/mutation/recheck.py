@@ -36,20 +36,32 @@ def copy_tree(into: Path) -> str:
                           text=True).stdout.strip()
 
 
+def run_tests(tests: list[str], tree: Path) -> int:
+    """pytest's exit status for ``tests`` in ``tree``: 0 passed, 1 failed; anything else (a test
+    id not found, an error collecting) stops the recheck, which could not tell."""
+    run = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *tests],
+                         cwd=tree, capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": str(tree), "JAX_PLATFORMS": "cpu"})
+    if run.returncode not in (0, 1):
+        raise SystemExit(f"pytest {' '.join(tests)} ended with status {run.returncode}:\n{run.stdout[-2000:]}")
+    return run.returncode
+
+
 def recheck(entry: dict, tree: Path) -> str:
-    """``killed`` if the entry's tests fail on its mutation, ``survived`` if they pass."""
+    """``killed`` if the entry's tests, which pass on the tree as it is, fail on its mutation;
+    ``survived`` if they pass."""
+    if run_tests(entry["tests"], tree) != 0:
+        raise SystemExit(f"{entry['tests']} fail without the mutation")
     path = tree / entry["path"]
     original = path.read_text()
     if original.count(entry["original"]) != 1:
         raise SystemExit(f"{entry['path']}: {entry['original']!r} does not occur exactly once")
     path.write_text(original.replace(entry["original"], entry["mutant"]))
     try:
-        run = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:cacheprovider", *entry["tests"]],
-                             cwd=tree, capture_output=True, text=True,
-                             env={**os.environ, "PYTHONPATH": str(tree), "JAX_PLATFORMS": "cpu"})
+        status = run_tests(entry["tests"], tree)
     finally:
         path.write_text(original)
-    return "survived" if run.returncode == 0 else "killed"
+    return "survived" if status == 0 else "killed"
 
 
 def main() -> None:
