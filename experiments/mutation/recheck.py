@@ -10,7 +10,9 @@
 
 This script applies every ``killed`` entry's mutation to a copy of the committed tree, runs
 its tests there, and writes each outcome into the file (``recheck``: ``killed`` or
-``survived``), with the commit and the date:
+``survived``), with the commit and the date; then ``summary.json``'s ``verdicts``: the
+non-equivalent mutants (those run, less the survivors found equivalent), the share of them
+killed at the sample's commit, and the share after the recheck, against the target:
 
     .venv/bin/python experiments/mutation/recheck.py
 """
@@ -27,6 +29,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
 SURVIVORS = ROOT / "results" / "mutation" / "survivors.json"
+SUMMARY = ROOT / "results" / "mutation" / "summary.json"
+TARGET = 0.90  # of the non-equivalent mutants, killed
 
 
 def copy_tree(into: Path) -> str:
@@ -75,6 +79,30 @@ def main() -> None:
                 print(f"{entry['recheck']:8} {entry['module']}:{entry['line']} {entry['operator']}", flush=True)
     data["recheck"] = {"commit": commit, "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")}
     SURVIVORS.write_text(json.dumps(data, indent=1, ensure_ascii=False) + "\n")
+    summary = json.loads(SUMMARY.read_text())
+    summary["verdicts"] = verdicts(summary, data)
+    SUMMARY.write_text(json.dumps(summary, indent=1) + "\n")
+    print(json.dumps(summary["verdicts"], indent=1))
+
+
+def verdicts(summary: dict, survivors: dict) -> dict:
+    """The target's arithmetic: of the mutants run, those found equivalent are set aside."""
+    entries = survivors["survivors"]
+    if len(entries) != summary["survived"]:
+        raise SystemExit(f"survivors.json has {len(entries)} survivors, summary.json {summary['survived']}")
+    equivalent = sum(e["verdict"] == "equivalent" for e in entries)
+    rechecked = sum(e.get("recheck") == "killed" for e in entries)
+    non_equivalent = summary["killed"] + summary["timeout"] + summary["survived"] - equivalent
+    return {
+        "survivors_equivalent": equivalent,
+        "non_equivalent": non_equivalent,
+        "killed_at_the_sample": summary["killed"] + summary["timeout"],
+        "share_at_the_sample": round((summary["killed"] + summary["timeout"]) / non_equivalent, 3),
+        "killed_after_recheck": summary["killed"] + summary["timeout"] + rechecked,
+        "share_after_recheck": round((summary["killed"] + summary["timeout"] + rechecked) / non_equivalent, 3),
+        "recheck_commit": survivors["recheck"]["commit"],
+        "target": TARGET,
+    }
 
 
 if __name__ == "__main__":
