@@ -148,6 +148,7 @@ def test_a_coordinator_that_cannot_be_reached_is_one_line_after_the_timeout(tmp_
 # -- two processes of two devices = one process of four ---------------------------------------
 
 
+@pytest.mark.slow  # CI runs it (.ci/run): two processes compiling take a worker for about a minute
 def test_two_processes_of_two_devices_equal_one_process_of_four(four_devices_one_process, tmp_path):
     results = run_two_processes(tmp_path, {**TINY, "devices": None})
     for result in results:

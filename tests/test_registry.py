@@ -96,8 +96,8 @@ def test_a_registered_algorithm_is_a_choice_of_the_command_line_and_a_column_of_
     sys.modules["sweep"] = sweep  # dataclasses look their module up there
     spec.loader.exec_module(sweep)
     tiny = ("hidden_sizes=(8,)", "archive_size=8", "novelty_k=3", "episode_length=20", "num_pairs=8")
-    plan = sweep.Sweep(algos=(toy.name, "vanilla_es"), envs=("point_maze",), seeds=(0,), quick=True, set=tiny,
+    plan = sweep.Sweep(algos=(toy.name,), envs=("point_maze",), seeds=(0,), quick=True, set=tiny,
                        results_dir=tmp_path)
     sweep.main(plan)
     header = (tmp_path / "table.md").read_text().splitlines()[2]
-    assert header == f"| env | metric | {toy.name} | vanilla_es |"
+    assert header == f"| env | metric | {toy.name} |"

@@ -93,6 +93,7 @@ def test_finished_runs_are_skipped(tmp_path, monkeypatch):
         sweep.run_one(dataclasses.replace(s, seeds=(0, 1, 2)), run)  # other seeds: not the same run
 
 
+@pytest.mark.slow  # CI runs it (.ci/run)
 def test_seeds_run_a_budget_that_no_chunk_length_divides_with_nothing_computed_past_it():
     """7 iterations in chunks of 3: three chunks (no chunk of 1 for a prime budget); the two
     iterations past the budget change nothing (the env steps and metrics equal a run in
