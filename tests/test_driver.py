@@ -364,25 +364,10 @@ def test_an_entry_points_guard_raises_the_first_signal_at_once_and_only_notes_th
 def test_ctrl_c_twice_while_compiling_stops_the_command_line_at_once_in_one_line(tmp_path):
     """AntWall takes tens of seconds to build and compile on a CPU: two Ctrl-C's a moment apart
     in that time end the process within seconds, in one line, exit 130, nothing left behind."""
+    from interrupt import assert_one_clean_stop, ctrl_c_twice
+
     argv = [sys.executable, "-m", "edocs_jax", "--env", "antwall", "--results-dir", str(tmp_path), "--compare", "none"]
     environment = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu"}
-    child = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=environment,
-                             cwd=tmp_path)
-    try:
-        time.sleep(12)  # building, tracing or compiling by now
-        assert child.poll() is None
-        child.send_signal(signal.SIGINT)
-        sent = time.monotonic()
-        time.sleep(0.3)
-        child.send_signal(signal.SIGINT)
-        out, err = child.communicate(timeout=60)
-        took = time.monotonic() - sent
-    finally:
-        if child.poll() is None:
-            child.kill()
-    assert child.returncode == 130, err[-2000:]
-    assert "Traceback" not in err and "terminate called" not in err and "FATAL" not in err, err[-2000:]
-    stops = [line for line in err.splitlines() if line.startswith("Stopped by")]
-    assert stops == [stops[0]] and stops[0].startswith("Stopped by SIGINT") and "nothing was saved" in stops[0], err
-    assert took < 3.0, f"{took:.1f} s from Ctrl-C to exit"
+    line = assert_one_clean_stop(*ctrl_c_twice(argv, environment, tmp_path, after_s=12))
+    assert "nothing was saved" in line
     assert list(tmp_path.iterdir()) == []

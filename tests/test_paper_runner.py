@@ -197,29 +197,11 @@ def test_ctrl_c_twice_while_the_runner_compiles_ends_it_at_once_in_one_line(tmp_
     """The paper runner with a real Ctrl-C, twice, while its AntWall program builds and compiles
     (tens of seconds on a CPU): one line, exit 130, within seconds, nothing saved."""
     import os
-    import signal
-    import subprocess
+
+    from interrupt import assert_one_clean_stop, ctrl_c_twice
 
     root = Path(__file__).resolve().parents[1]
     argv = [sys.executable, str(root / "experiments" / "paper.py"), "run", "--root", str(tmp_path / "paper"),
             "--only", "antwall/edocs", "--seeds", "2016", "--budget-s", "600"]
-    child = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
-                             env={**os.environ, "JAX_PLATFORMS": "cpu"})
-    try:
-        time.sleep(15)  # building, tracing or compiling by now
-        assert child.poll() is None
-        child.send_signal(signal.SIGINT)
-        sent = time.monotonic()
-        time.sleep(0.3)
-        child.send_signal(signal.SIGINT)
-        _, err = child.communicate(timeout=60)
-        took = time.monotonic() - sent
-    finally:
-        if child.poll() is None:
-            child.kill()
-    assert child.returncode == 130, err[-2000:]
-    assert "Traceback" not in err and "terminate called" not in err and "FATAL" not in err, err[-2000:]
-    stops = [line for line in err.splitlines() if line.startswith("Stopped by")]
-    assert len(stops) == 1 and "the run in progress was not saved" in stops[0], err[-2000:]
-    assert f"Continue with: {sys.executable} " in stops[0]
-    assert took < 3.0, f"{took:.1f} s from Ctrl-C to exit"
+    line = assert_one_clean_stop(*ctrl_c_twice(argv, {**os.environ, "JAX_PLATFORMS": "cpu"}, tmp_path, after_s=15))
+    assert "the run in progress was not saved" in line and f"Continue with: {sys.executable} " in line
