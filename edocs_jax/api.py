@@ -70,6 +70,7 @@ class TrainResult:
         archive fill, and where the run saved its checkpoints and metrics."""
         return f"TrainResult({summary(self.config, self.metrics, np.asarray(self.archive.valid), self.resumed_from)})"
 
+
 def summary(config: Config, metrics: dict[str, np.ndarray], valid: np.ndarray, resumed_from: int | None) -> str:
     """What :meth:`TrainResult.__repr__` shows, from a run's config, metrics rows and archive mask."""
     best = metrics.get("best_reward")
@@ -85,6 +86,7 @@ def summary(config: Config, metrics: dict[str, np.ndarray], valid: np.ndarray, r
              if getattr(config, name) is not None]
     parts.append(", ".join(saved) if saved else "not saved (edocs_jax.report.write_results saves it)")
     return ", ".join(parts)
+
 
 def train(
     config: Config,
@@ -125,7 +127,6 @@ def train(
     return TrainResult(archive=jax.device_get(run.state.archive), metrics=run.metrics, **run.outcome())
 
 
-
 # -- seeds side by side ------------------------------------------------------------------------
 
 
@@ -163,6 +164,7 @@ class SeedsResult:
             resumed_from=self.resumed_from,
             finished=self.finished,
         )
+
 
 def train_seeds(
     config: Config,
@@ -210,7 +212,6 @@ def train_seeds(
     )
 
 
-
 # -- runs that differ only in data, in one program ----------------------------------------------
 
 VARIANT_FIELDS = ("fixed_lambda",)
@@ -218,6 +219,7 @@ VARIANT_FIELDS = ("fixed_lambda",)
 loop state (``fixed_lambda``: the bandit's arms, ``edocs_jax.config.bandit_arms``), not of
 the compiled program. ``algo`` may differ too where one algorithm's program hosts the others
 (``Algorithm.hosts``: NSR-ES's runs Vanilla ES), :func:`program_algorithm`."""
+
 
 def program_algorithm(configs: Sequence[Config]) -> str:
     """The algorithm whose program runs every config: their one ``algo``, or the one among
@@ -231,6 +233,7 @@ def program_algorithm(configs: Sequence[Config]) -> str:
         f"train_variants: {', '.join(algos)} cannot run in one program; algorithms that can: "
         f"{'; '.join(shared) or 'none'} (run the others separately)"
     )
+
 
 def check_variants(configs: Sequence[Config]) -> str:
     """Refuses configs that differ in anything but :data:`VARIANT_FIELDS` and a hosted
@@ -256,6 +259,7 @@ def check_variants(configs: Sequence[Config]) -> str:
             "and folders are per seed, and seeds repeat across the configs); set both to None and read the results"
         )
     return host
+
 
 def train_variants(
     configs: Sequence[Config],

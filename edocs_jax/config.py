@@ -29,6 +29,7 @@ ABLATIONS: dict[str, Any] = {"fixed_lambda": None, "clustering": "kmeans"}
 clusterings), each with its value when unset; an algorithm names those it honours
 (``Algorithm.ablations``), and a Config that sets another for it is refused."""
 
+
 @dataclasses.dataclass(frozen=True)
 class Config:
     """One EDO-CS (or baseline) run.
@@ -257,8 +258,7 @@ def _positive_float(config: Config, field: str) -> None:
 def validate(config: Config) -> None:
     """Raises ``ValueError`` naming the first invalid field and its valid range."""
     _require(isinstance(config.env, str) and bool(config.env), "env", config.env, "must be a non-empty env name")
-    algorithms = ALGORITHMS
-    _require(config.algo in algorithms, "algo", config.algo, f"must be one of {', '.join(sorted(algorithms))}")
+    _require(config.algo in ALGORITHMS, "algo", config.algo, f"must be one of {', '.join(sorted(ALGORITHMS))}")
     # jax.random.key keeps 32 bits of the seed: larger ones would repeat smaller ones' runs.
     _require(_is_int(config.seed) and 0 <= config.seed < 2**32, "seed", config.seed, "must be an integer in [0, 2**32)")
     for field in (
@@ -384,10 +384,9 @@ def _validate_ablations(config: Config) -> None:
     _require(
         config.clustering in CLUSTERINGS, "clustering", config.clustering, f"must be one of {CLUSTERINGS}"
     )
-    algorithms = ALGORITHMS
     for field, unset in ABLATIONS.items():
-        if getattr(config, field) != unset and field not in algorithms[config.algo].ablations:
-            users = sorted(name for name, algorithm in algorithms.items() if field in algorithm.ablations)
+        if getattr(config, field) != unset and field not in ALGORITHMS[config.algo].ablations:
+            users = sorted(name for name, algorithm in ALGORITHMS.items() if field in algorithm.ablations)
             _require(
                 False,
                 field,

@@ -58,6 +58,7 @@ def check_resume(config: Config, resume: bool | str) -> None:
     if resume and config.checkpoint_dir is None:
         raise ValueError("resume needs Config.checkpoint_dir: the folder whose latest checkpoint the run resumes")
 
+
 def restore_run(
     store: checkpoint_lib.Checkpointer | None,
     signature: dict | None,
@@ -97,6 +98,7 @@ def restore_run(
     timings["restore_s"] = time.perf_counter() - start
     return restored
 
+
 def start_run(
     ctx: Context,
     warm_fn: Callable,
@@ -125,6 +127,7 @@ def start_run(
         compiling = compile_in_background(ctx, chunk_fn, jax.eval_shape(lambda s: s, state))
     return sharding_lib.place(ctx.mesh, state), history, compiling
 
+
 def compile_in_background(ctx: Context, chunk_fn: Callable, abstract_state: Any) -> concurrent.futures.Future:
     """A future of ``chunk_fn`` compiled (state donated) for states shaped like ``abstract_state``.
 
@@ -142,7 +145,6 @@ def compile_in_background(ctx: Context, chunk_fn: Callable, abstract_state: Any)
     return future
 
 
-
 # -- checkpoints -------------------------------------------------------------------------------
 
 
@@ -151,6 +153,7 @@ def save_due(store: checkpoint_lib.Checkpointer | None, config: Config, last_sav
     passed since ``last_saved``, or the run is at its ``end`` (the budget, or a stop)."""
     every = config.checkpoint_every
     return store is not None and (done // every > last_saved // every or done == end)
+
 
 def save_checkpoint(
     store: checkpoint_lib.Checkpointer,
@@ -166,15 +169,18 @@ def save_checkpoint(
     timings["checkpoint_s"] = timings.get("checkpoint_s", 0.0) + time.perf_counter() - saving
     return done
 
+
 def _keep(state: LoopState) -> LoopState:
     """``state`` as it is now, for the host to read while the next chunk runs: a copy on the
     device where the chunk takes (donates) its input's buffers, else the state itself."""
     return jax.tree.map(lambda leaf: leaf.copy(), state) if _donate() else state
 
+
 def _donate() -> tuple[int, ...]:
     # Donating the loop state lets XLA update it in place; the CPU backend ignores
     # donation with a warning, so it is asked for only on accelerators.
     return () if jax.default_backend() == "cpu" else (0,)
+
 
 def seeds_signature(
     ctx: Any,
@@ -192,7 +198,6 @@ def seeds_signature(
     if algos is not None:
         signature["run"]["algos"] = list(algos)
     return signature
-
 
 
 # -- the loop ----------------------------------------------------------------------------------
@@ -215,9 +220,11 @@ class Driven:
         return {"state": self.state, "config": self.config, "timings": self.timings,
                 "resumed_from": self.resumed_from, "finished": self.finished}
 
+
 def iterations_done(state: LoopState, seeds_axis: bool) -> int:
     """The iterations a (stacked) loop state has run; every seed runs in step."""
     return int(state.iteration[0]) if seeds_axis else int(state.iteration)
+
 
 def chunk_rows(metrics: dict[str, np.ndarray], kept: int, seeds_axis: bool) -> dict[str, np.ndarray]:
     """A chunk's first ``kept`` metrics rows, one per iteration: (kept, ...), or (kept, S, ...)
@@ -225,6 +232,7 @@ def chunk_rows(metrics: dict[str, np.ndarray], kept: int, seeds_axis: bool) -> d
     if seeds_axis:
         return {k: np.swapaxes(v[:, :kept], 0, 1) for k, v in metrics.items()}
     return {k: v[:kept] for k, v in metrics.items()}
+
 
 def seeds_summary(latest: dict[str, np.ndarray]) -> dict[str, Any]:
     """What the progress bar shows of a metrics row of several seeds: the env steps of all
@@ -237,6 +245,7 @@ def seeds_summary(latest: dict[str, np.ndarray]) -> dict[str, Any]:
     if "archive_size" in latest:
         summary["archive_size"] = int(np.min(latest["archive_size"]))
     return summary
+
 
 def drive(
     config: Config,
@@ -305,10 +314,15 @@ class Prepared:
     timings: dict[str, float]
 
     def close(self) -> None:
-        for sink in self.sinks:
-            sink.close()
-        if self.store is not None:
-            self.store.close()
+        _close(self.sinks, self.store)
+
+
+def _close(sinks: list[Any], store: checkpoint_lib.Checkpointer | None) -> None:
+    """Closes a run's sinks and its checkpoint store."""
+    for sink in sinks:
+        sink.close()
+    if store is not None:
+        store.close()
 
 
 def prepare(
@@ -365,10 +379,7 @@ def prepare(
         state, history, compiling = start_run(ctx, warm_fn, chunk_fn, keys, restored, timings)
         chunk = compiling.result()
     except BaseException:
-        for sink in sinks:
-            sink.close()
-        if store is not None:
-            store.close()
+        _close(sinks, store)
         raise
     timings["to_compiled_loop_s"] = time.perf_counter() - started
     return Prepared(ctx, seeds, store, signature, restored, state, history, chunk, sinks, timings)

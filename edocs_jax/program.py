@@ -56,6 +56,7 @@ def resolve(config: Config, env: Any) -> Config:
         behavior=config.behavior or spec.behavior,
     )
 
+
 def make_env(config: Config, num_seeds: int = 1) -> Any:
     """``config.env`` on ``config.backend``'s physics. MJX-Warp's contact pool is sized for
     the largest batch the run steps at once: every seed's perturbation rollouts, evaluation
@@ -75,6 +76,7 @@ def make_env(config: Config, num_seeds: int = 1) -> Any:
     episodes = config.eval_episodes * max(num_parents, config.archive_size)
     max_worlds = num_seeds * max(num_parents * 2 * config.num_pairs, episodes)
     return envs.make(config.env, backend=backend, max_worlds=max_worlds)
+
 
 def build(config: Config, env: Any = None, num_seeds: int = 1) -> tuple[Context, selection.Algorithm]:
     """The static context of a run and its algorithm; validates the env against the contract.
@@ -109,6 +111,7 @@ def build(config: Config, env: Any = None, num_seeds: int = 1) -> tuple[Context,
     )
     return ctx, algorithm
 
+
 def make_chunk(
     ctx: Context, algorithm: selection.Algorithm, seeds_axis: bool = False
 ) -> Callable[[LoopState], tuple[LoopState, dict]]:
@@ -141,6 +144,7 @@ def make_chunk(
         return state, metrics
 
     return chunk
+
 
 def run_variants(
     ctx: Any, algorithm: Any, runs: int, arms: Sequence[Sequence[float]] | None, algos: Sequence[str] | None

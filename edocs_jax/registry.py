@@ -19,10 +19,9 @@ of their modules' names, then any registered later."""
 
 
 def display_name(name: str) -> str:
-    """How results name the algorithm ``name`` (``edocs`` -> EDO-CS): its ``display_name``, or
-    its name where it has none; a name not registered (an older run's) as it is."""
-    algorithm = ALGORITHMS.get(name)
-    return name if algorithm is None else (algorithm.display_name or name)
+    """How results name the algorithm ``name`` (``edocs`` -> EDO-CS): its ``Algorithm.label``;
+    a name not registered (an older run's) as it is."""
+    return ALGORITHMS[name].label if name in ALGORITHMS else name
 
 
 __all__ = ["ALGORITHMS", "display_name"]
