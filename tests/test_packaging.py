@@ -36,12 +36,37 @@ def test_a_checkout_without_install_imports_envs_as_a_sub_package():
     assert Path(done.stdout.strip().splitlines()[-1]) == ROOT / "envs" / "__init__.py"
 
 
-def test_an_install_maps_the_envs_folder_into_the_package_and_claims_no_top_level_envs():
-    setuptools = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
-    assert setuptools["package-dir"] == {"edocs_jax.envs": "envs"}
-    assert all(p == "edocs_jax" or p.startswith("edocs_jax.") for p in setuptools["packages"])
-    assert "edocs_jax.envs" in setuptools["packages"]
-    assert "assets/*.xml" in setuptools["package-data"]["edocs_jax.envs"]
+def test_the_wheel_holds_every_module_and_asset_and_claims_no_top_level_envs(tmp_path):
+    """The built wheel (what ``pip install .`` installs) holds every module of ``edocs_jax/``
+    and of ``envs/`` (as ``edocs_jax.envs``) and the env assets: a sub-package left out of
+    the build makes an install that cannot be imported."""
+    import shutil
+    import zipfile
+
+    # From a copy of what a clean clone holds (tracked and new files): a build in the
+    # checkout would pack whatever an earlier build left in its build/ folder.
+    listed = subprocess.run(["git", "ls-files", "-co", "--exclude-standard"], cwd=ROOT, capture_output=True,
+                            text=True, check=True).stdout.splitlines()
+    source = tmp_path / "source"
+    for name in listed:
+        if (ROOT / name).is_file():
+            (source / name).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(ROOT / name, source / name)
+    built = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "-q", "-w", str(tmp_path / "dist"), str(source)],
+        capture_output=True, text=True, timeout=300,
+    )
+    assert built.returncode == 0, built.stderr[-3000:]
+    (wheel,) = (tmp_path / "dist").glob("edocs_jax-*.whl")
+    files = {name for name in zipfile.ZipFile(wheel).namelist() if ".dist-info/" not in name}
+    expected = {f"edocs_jax/{p.relative_to(ROOT / 'edocs_jax')}" for p in (ROOT / "edocs_jax").rglob("*.py")}
+    expected |= {
+        f"edocs_jax/envs/{p.relative_to(ROOT / 'envs')}"
+        for pattern in ("*.py", "assets/*.xml")
+        for p in (ROOT / "envs").rglob(pattern)
+    }
+    assert expected - files == set(), f"the wheel lacks {sorted(expected - files)}"
+    assert {name.split("/")[0] for name in files} == {"edocs_jax"}
 
 
 def _package_imports(path: Path, modules: set[str]) -> set[str]:
