@@ -168,9 +168,29 @@ def choices() -> dict[str, tuple[str, ...]]:
     }
 
 
+# Config's fields whose meaning differs on the command line, where every run has a results folder.
+CLI_HELP = {
+    "checkpoint_dir": "Folder of the run's checkpoints (orbax); None: the results folder's checkpoints/. --resume "
+                      "continues from the latest one.",
+    "checkpoint_every": "Iterations between checkpoints (and one at the end), a multiple of --log-every (checkpoints "
+                        "fall on chunk ends); None: the first multiple of --log-every from 10.",
+    "metrics_path": "A JSONL file that gets one line of metrics per iteration as the run goes (appended and flushed "
+                    "after every chunk); None: the results folder's metrics.jsonl.",
+}
+DEFAULT_CHECKPOINT_EVERY = Config.__dataclass_fields__["checkpoint_every"].default
+
+
+def default_checkpoint_every(log_every: int) -> int:
+    """``--checkpoint-every`` when it is not given: Config's default, rounded up to a multiple of
+    ``log_every`` (checkpoints fall on chunk ends), so that ``--log-every`` alone is never an error."""
+    return -(-DEFAULT_CHECKPOINT_EVERY // log_every) * log_every
+
+
 def cli_config_type(defaults: Config) -> type:
     """A dataclass with Config's fields for tyro: names as choices, help as plain text, the
-    defaults of ``defaults``; it builds (and so validates) a Config when constructed."""
+    defaults of ``defaults``; it builds (and so validates) a Config when constructed.
+    ``--checkpoint-every`` defaults to None (:func:`default_checkpoint_every`), so that a value
+    given is honoured or refused, never rounded."""
     docs, names = field_docs(Config), choices()
     fields = []
     for field in dataclasses.fields(Config):
@@ -182,14 +202,34 @@ def cli_config_type(defaults: Config) -> type:
         else:
             kind = eval(field.type, vars(config_lib))  # the annotation is a string (PEP 563)
         default = getattr(defaults, field.name)
-        help_text = docs.get(field.name, "")
+        if field.name == "checkpoint_every" and default == DEFAULT_CHECKPOINT_EVERY:
+            kind, default = Optional[int], None  # noqa: UP045
+        help_text = CLI_HELP.get(field.name, docs.get(field.name, ""))
         fields.append((field.name, Annotated[kind, tyro.conf.arg(help=help_text)], dataclasses.field(default=default)))
 
     def to_config(self: Any) -> Config:
-        return Config(**{f.name: getattr(self, f.name) for f in dataclasses.fields(Config)})
+        values = {f.name: getattr(self, f.name) for f in dataclasses.fields(Config)}
+        if values["checkpoint_every"] is None:
+            values["checkpoint_every"] = default_checkpoint_every(values["log_every"])
+        every, log_every = values["checkpoint_every"], values["log_every"]
+        ints = isinstance(every, int) and isinstance(log_every, int)
+        if ints and every >= 1 and log_every >= 1 and every % log_every:
+            lower, upper = every // log_every * log_every, -(-every // log_every) * log_every
+            nearest = f"{lower} or {upper}" if lower else str(upper)
+            raise UsageError(
+                f"--checkpoint-every {every} is invalid: must be a multiple of --log-every ({log_every}), since "
+                f"checkpoints are written between compiled chunks of --log-every iterations ({nearest} would do)"
+            )
+        try:
+            return Config(**values)
+        except ValueError as error:  # in the command line's words: flags, not fields
+            raise UsageError(flag_words(str(error))) from None
 
     def check(self: Any) -> None:
-        to_config(self)  # a bad value raises ValueError naming the field: tyro shows it boxed
+        try:
+            to_config(self)
+        except UsageError as error:  # a bad value: tyro shows it boxed, naming the flag
+            raise ValueError(str(error)) from None
 
     cls = dataclasses.make_dataclass(
         "Config", fields, frozen=True, namespace={"__post_init__": check, "to_config": to_config}
@@ -211,10 +251,13 @@ def cli_type(defaults: Config) -> type:
             fields.append(("config", tyro.conf.OmitArgPrefixes[options], dataclasses.field(default_factory=options)))
             continue
         kind = eval(field.type, globals())  # the annotation is a string (PEP 563)
+        default = field.default
         if field.name == "compare":
             kind = Literal[("auto", "none", *sorted(ALGORITHMS))]  # type: ignore[misc]
+        if field.name == "results_dir":  # a string, so that "" is told from "." (parse refuses it)
+            kind, default = str, str(default)
         help_text = tyro.conf.arg(help=docs.get(field.name, ""))
-        fields.append((field.name, Annotated[kind, help_text], dataclasses.field(default=field.default)))
+        fields.append((field.name, Annotated[kind, help_text], dataclasses.field(default=default)))
     cls = dataclasses.make_dataclass("Main", fields, frozen=True)
     cls.__doc__ = Main.__doc__
     return cls
@@ -251,7 +294,19 @@ def parse(argv: list[str] | None) -> tuple[Main, Config]:
     parsed = tyro.cli(cli_type(defaults), args=argv, prog=program_name())
     values = {f.name: getattr(parsed, f.name) for f in dataclasses.fields(Main)}
     config = values.pop("config").to_config()
+    if not values["results_dir"].strip():
+        raise UsageError(f"--results-dir {values['results_dir']!r}: name a folder (made if missing); the default is "
+                         "results, '.' is the working directory")
+    values["results_dir"] = Path(values["results_dir"])
     return Main(config=config, **values), config
+
+
+def flag_words(message: str) -> str:
+    """A Config error in the command line's words: ``Config.log_every = 3`` -> ``--log-every 3``,
+    other field names -> their flags."""
+    message = re.sub(r"Config\.(\w+) = ", lambda m: f"--{m.group(1).replace('_', '-')} ", message)
+    fields = "|".join(sorted((f.name for f in dataclasses.fields(Config) if "_" in f.name), key=len, reverse=True))
+    return re.sub(rf"\b({fields})\b", lambda m: f"--{m.group(1).replace('_', '-')}", message)
 
 
 # -- results folders --------------------------------------------------------------------------
@@ -407,7 +462,7 @@ def run_one(
     """Trains ``config`` into its own results folder (or reuses that folder's finished results
     when ``checkpoints`` is False, the comparison run's case); returns the folder, the final
     metrics row and the result files."""
-    from edocs_jax import checkpoint, report, sharding
+    from edocs_jax import checkpoint, report, sharding, sizes
     from edocs_jax.api import train
     from edocs_jax.checkpoint import CheckpointError
     from edocs_jax.program import resolve
@@ -419,7 +474,7 @@ def run_one(
     out = run_folder(args.results_dir, resolved, args.name if checkpoints else None)
     default_checkpoints = out / "checkpoints"
     if checkpoints and config.checkpoint_dir is None:  # every main run can be resumed
-        config = config.replace(checkpoint_dir=str(default_checkpoints), checkpoint_every=checkpoint_interval(config))
+        config = config.replace(checkpoint_dir=str(default_checkpoints))
     if not checkpoints:
         config = config.replace(checkpoint_dir=None)
     if config.metrics_path is None or not checkpoints:
@@ -444,18 +499,28 @@ def run_one(
         clear_results(out, default_checkpoints)
     elif args.overwrite and default and not resume:  # an unfinished run's checkpoints, replaced as asked
         clear_results(out, default_checkpoints)
-    check_output_folders(config)
-    check_checkpoints(config, resume, default)
-    check_devices(resolved)
+    try:
+        check_output_folders(config)
+        if default and resume and not checkpoint.steps(default_checkpoints):
+            check_changed_config(args.results_dir, resolved, out, resume)
+        check_checkpoints(config, resume, default)
+        check_devices(resolved)
+    except UsageError:
+        if out.is_dir() and not any(out.iterdir()):  # made for the metrics stream: a refused run leaves nothing
+            out.rmdir()
+        raise
     print(budget_line(resolved), flush=True)
     try:
         result = train(config, env, resume=resume)
-    except CheckpointError as error:
-        raise UsageError(str(error)) from None
     except BaseException as error:
         saved = checkpoint.steps(config.checkpoint_dir) if config.checkpoint_dir is not None else []
         if not saved and sharding.is_writer():
             remove_unresumable(out, config)
+        if isinstance(error, (CheckpointError, sizes.RunTooLarge)):
+            raise UsageError(flag_words(str(error))) from None
+        memory = out_of_memory_line(error)
+        if memory is not None:
+            raise UsageError(memory) from None
         if isinstance(error, KeyboardInterrupt):
             signum = getattr(error, "signum", signal.SIGINT)  # a plain KeyboardInterrupt: Ctrl-C
             iteration, total = getattr(error, "iteration", None), getattr(error, "total", None)
@@ -467,6 +532,88 @@ def run_one(
     if config.metrics_path is not None:
         paths = {"metrics_jsonl": Path(config.metrics_path), **paths}
     return out, {k: v[-1] for k, v in result.metrics.items() if v.ndim == 1}, paths
+
+
+def out_of_memory_line(error: BaseException) -> str | None:
+    """One line for a run that ran out of memory on its device (XLA's ``RESOURCE_EXHAUSTED``,
+    or the host's ``MemoryError``), with the first line of the error that said so; None for
+    any other error."""
+    import jax
+
+    if isinstance(error, MemoryError):
+        said = "MemoryError"
+    elif isinstance(error, jax.errors.JaxRuntimeError) and "RESOURCE_EXHAUSTED" in str(error):
+        said = next(line for line in str(error).splitlines() if "RESOURCE_EXHAUSTED" in line).strip()[:300]
+    else:
+        return None
+    return (
+        f"the run ran out of memory on {jax.devices()[0].device_kind} ({said}); lower --hidden-sizes, --archive-size "
+        "or --num-pairs"
+    )
+
+
+def flag_value(value: Any) -> str:
+    """A stored config value (JSON) as the command line writes it."""
+    if isinstance(value, (list, tuple)):
+        return " ".join(flag_value(v) for v in value)
+    return shlex.quote(str(value))
+
+
+def as_flag(name: str, value: Any) -> str:
+    """``--field value`` (``--flag`` / ``--no-flag`` for True / False)."""
+    flag = name.replace("_", "-")
+    if isinstance(value, bool):
+        return f"--{flag}" if value else f"--no-{flag}"
+    return f"--{flag} {flag_value(value)}"
+
+
+def stopped_runs(results_dir: Path, config: Config, out: Path) -> list[tuple[Path, int, dict[str, Any]]]:
+    """The stopped runs of ``config``'s env and algorithm under ``results_dir`` other than the
+    one in ``out``: (folder, latest checkpoint, the fields that change results where they
+    differ from ``config``, with their stored values), fewest differences first."""
+    from edocs_jax import checkpoint, report
+
+    current = result_fields(config)
+    found = []
+    for folder in sorted(results_dir.glob(f"{config.env}_{config.algo}_seed*-*")):
+        steps = checkpoint.steps(folder / "checkpoints")
+        if folder == out or not steps or report.is_finished(folder):
+            continue
+        store = checkpoint.Checkpointer(folder / "checkpoints")
+        try:
+            stored = store.read_meta(steps[-1])["signature"]["config"]
+        except (checkpoint.CheckpointError, KeyError, TypeError):
+            continue
+        finally:
+            store.close()
+        changed = {name: stored.get(name) for name, value in current.items() if stored.get(name) != value}
+        found.append((folder, steps[-1], changed))
+    return sorted(found, key=lambda run: len(run[2]))
+
+
+def check_changed_config(results_dir: Path, config: Config, out: Path, resume: bool | str) -> None:
+    """For ``--resume`` of a config whose folder holds no checkpoint while a stopped run of the
+    same env and algorithm does: refuses, naming the stopped run, the flags that differ from it
+    and the two honest ways on. For ``--auto-resume``, which then starts afresh, says so."""
+    runs = stopped_runs(results_dir, config, out)
+    if not runs:
+        return
+    folder, step, changed = runs[0]
+    current = result_fields(config)
+    differing = "; ".join(f"--{n.replace('_', '-')} {flag_value(v)} there, {flag_value(current[n])} now"
+                          for n, v in changed.items())
+    others = f" ({len(runs) - 1} more stopped runs of it are under {results_dir}/)" if len(runs) > 1 else ""
+    if resume == "auto":
+        print(f"note: starting {config.env} {display_name(config.algo)} afresh in {out}/; the stopped run in "
+              f"{folder}/ (iteration {step}) has other settings ({differing}){others}", file=sys.stderr, flush=True)
+        return
+    flags = " ".join(as_flag(n, v) for n, v in changed.items())
+    raise UsageError(
+        f"--resume: {out}/ holds no checkpoint of this config. The stopped run of {config.env} "
+        f"{display_name(config.algo)} in {folder}/ (saved at iteration {step}) was started with other settings: "
+        f"{differing}{others}. To continue it unchanged, run the same command with {flags} (its values); to start "
+        "this changed config afresh, leave out --resume."
+    )
 
 
 def check_devices(config: Config) -> None:
@@ -520,16 +667,6 @@ def check_output_folders(config: Config) -> None:
         if path.is_dir():
             raise UsageError(f"--metrics-path {path}: is a folder; name a file (JSONL, appended to).")
         check_folder("--metrics-path's folder", path.parent)
-
-
-def checkpoint_interval(config: Config) -> int:
-    """``--checkpoint-every`` for the results folder's checkpoints: as given, except that the
-    default is rounded up to a multiple of ``--log-every`` (checkpoints fall on chunk ends),
-    so that ``--log-every`` alone is never an error."""
-    every, default = config.checkpoint_every, Config.__dataclass_fields__["checkpoint_every"].default
-    if every != default or every % config.log_every == 0:
-        return every  # a value given that is not a multiple is refused by Config, naming both
-    return -(-every // config.log_every) * config.log_every
 
 
 def remove_unresumable(out: Path, config: Config) -> None:

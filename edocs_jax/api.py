@@ -88,6 +88,22 @@ def summary(config: Config, metrics: dict[str, np.ndarray], valid: np.ndarray, r
     return ", ".join(parts)
 
 
+def check_config(config: Any, function: str) -> None:
+    """Raises ``TypeError`` saying that ``function`` takes a :class:`Config` when ``config`` is
+    something else (an env name, a dict of fields)."""
+    if isinstance(config, Config):
+        return
+    if isinstance(config, str):
+        hint = f"; for the env {config!r}: {function}(Config(env={config!r}))"
+    elif isinstance(config, dict):
+        hint = f"; for a dict of fields: {function}(Config(**fields))"
+    else:
+        hint = ""
+    shown = repr(config)
+    shown = shown if len(shown) <= 60 else shown[:57] + "..."
+    raise TypeError(f"{function} takes an edocs_jax.Config, got {type(config).__name__} {shown}{hint}")
+
+
 def train(
     config: Config,
     env: Any = None,
@@ -122,7 +138,7 @@ def train(
     It runs the host loop of every run (:func:`edocs_jax.driver.drive`) on the un-vmapped program
     (sharded over ``config.devices``), so its results are a single run's bit for bit.
     """
-
+    check_config(config, "train")
     run = drive(config, env, resume, None, on_chunk=on_chunk, progress=progress)
     return TrainResult(archive=jax.device_get(run.state.archive), metrics=run.metrics, **run.outcome())
 
@@ -200,6 +216,7 @@ def train_seeds(
     reward and the smallest archive; SIGINT and SIGTERM stop the run after its chunk with
     a checkpoint saved (:class:`RunInterrupted`).
     """
+    check_config(config, "train_seeds")
     seeds = tuple(int(s) for s in seeds)
     if not seeds:
         raise ValueError("train_seeds needs at least one seed")
@@ -287,7 +304,9 @@ def train_variants(
     run's arms and algorithm in the signature; ``resume`` and ``on_chunk`` are :func:`train_seeds`'.
     Returns one :class:`SeedsResult` per config, in order.
     """
-    configs = list(configs)
+    configs = [configs] if isinstance(configs, (Config, str)) else list(configs)
+    for config in configs:
+        check_config(config, "train_variants")
     host = check_variants(configs)
     seeds = tuple(int(s) for s in seeds)
     if not seeds:

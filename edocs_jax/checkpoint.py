@@ -276,6 +276,14 @@ def _first_line(error: BaseException, limit: int = 300) -> str:
     return f"{type(error).__name__}: {text[:limit]}"
 
 
+def no_checkpoint_error(directory: str | os.PathLike) -> CheckpointError:
+    """The error of a resume from ``directory`` when it holds no complete checkpoint."""
+    return CheckpointError(
+        f"No checkpoint to resume from in {Path(directory).absolute()}: it holds no complete checkpoint; "
+        "start the run with resume=False (or resume='auto')."
+    )
+
+
 class Checkpointer:
     """Saves and restores a run's checkpoints in one directory (an orbax CheckpointManager).
 
@@ -366,10 +374,7 @@ class Checkpointer:
         """
         available = self.steps()
         if not available:
-            raise CheckpointError(
-                f"No checkpoint to resume from in {self.directory}: it holds no complete checkpoint; "
-                "start the run with resume=False (or resume='auto')."
-            )
+            raise no_checkpoint_error(self.directory)
         step = available[-1] if step is None else int(step)
         if step not in available:
             raise CheckpointError(f"No checkpoint of iteration {step} in {self.directory}; there are {available}.")

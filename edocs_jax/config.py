@@ -13,9 +13,13 @@ and the valid range, so no bad config reaches XLA. The env name is checked by ``
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import functools
 import math
 import os
 from typing import Any
+
+import numpy as np
 
 from edocs_jax import presets
 from edocs_jax.envs.base import BEHAVIORS, PHYSICS_BACKENDS
@@ -203,10 +207,16 @@ class Config:
     ``train`` checks it against ``jax.device_count()`` and the batch (it must divide K·2n)."""
 
     def __post_init__(self) -> None:
+        for field in dataclasses.fields(self):
+            value = getattr(self, field.name)
+            plain = _plain(value)
+            if plain is not value:
+                object.__setattr__(self, field.name, plain)  # frozen: the one place a field is set
         validate(self)
 
     def replace(self, **changes: Any) -> Config:
         """A copy with ``changes`` applied (and validated)."""
+        check_field_names(changes, "Config.replace")
         return dataclasses.replace(self, **changes)
 
     @classmethod
@@ -233,6 +243,52 @@ class Config:
     def total_generations(self) -> int:
         """ES generations the run spends in all, over every policy it reproduces."""
         return self.num_generations * (self.num_selected if self.budget_per == "slot" else 1)
+
+
+class UnknownFieldError(TypeError, ValueError):
+    """A keyword that is not a field of :class:`Config`: a ``TypeError``, as Python's own for
+    an unexpected keyword, and a ``ValueError``, as every other invalid value of a Config."""
+
+
+def check_field_names(names: Any, where: str = "Config") -> None:
+    """Raises :class:`UnknownFieldError` for a name that is not a Config field, suggesting the
+    closest field names."""
+    fields = [f.name for f in dataclasses.fields(Config)]
+    unknown = [name for name in names if name not in fields]
+    if not unknown:
+        return
+    name = unknown[0]
+    close = difflib.get_close_matches(name, fields, n=3)
+    hint = f"did you mean {' or '.join(repr(c) for c in close)}?" if close else f"its fields: {', '.join(fields)}"
+    raise UnknownFieldError(f"{where}: Config has no field {name!r}; {hint}")
+
+
+def _dataclass_init_with_field_names(init: Any) -> Any:
+    """Config's generated ``__init__``, with an unknown keyword refused by
+    :func:`check_field_names` rather than by Python's bare ``TypeError``."""
+
+    @functools.wraps(init)
+    def __init__(self: Config, *args: Any, **kwargs: Any) -> None:
+        check_field_names(kwargs)
+        init(self, *args, **kwargs)
+
+    return __init__
+
+
+Config.__init__ = _dataclass_init_with_field_names(Config.__init__)  # type: ignore[method-assign]
+
+
+def _plain(value: Any) -> Any:
+    """NumPy scalars as the Python numbers they hold, and lists as tuples (with the same done
+    to their items), so that ``Config(seed=np.int64(3))`` or ``hidden_sizes=[64, 64]`` is the
+    config it reads as; any other value as it is."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, (list, tuple)):
+        items = tuple(_plain(item) for item in value)
+        if isinstance(value, list) or any(a is not b for a, b in zip(items, value)):
+            return items
+    return value
 
 
 def _require(ok: bool, field: str, value: Any, valid: str) -> None:
@@ -277,18 +333,6 @@ def validate(config: Config) -> None:
     ):
         _positive_int(config, field)
     _require(config.budget_per in BUDGETS, "budget_per", config.budget_per, f"must be one of {BUDGETS}")
-    # Every algorithm reproduces 1 or K policies an iteration of T' generations each, so a
-    # run of T generations in all is a whole number of iterations for both when T'·K divides T.
-    per_iteration = config.generations_per_iteration * (config.num_selected if config.budget_per == "run" else 1)
-    _require(
-        config.num_generations % per_iteration == 0,
-        "num_generations",
-        config.num_generations,
-        f"must be a multiple of {per_iteration} ("
-        + ("T'·K: the generations of one K-policy iteration, when budget_per = 'run'"
-           if config.budget_per == "run" else "T', the generations of one iteration")
-        + ")",
-    )
     _require(
         config.num_selected <= config.archive_size,
         "num_selected",
@@ -307,6 +351,19 @@ def validate(config: Config) -> None:
         config.novelty_k,
         f"k must be < archive_size (l = {config.archive_size})",
     )
+    # Every algorithm reproduces 1 or K policies an iteration of T' generations each, so a
+    # run of T generations in all is a whole number of iterations for both when T'·K divides T.
+    per_iteration = config.generations_per_iteration * (config.num_selected if config.budget_per == "run" else 1)
+    _require(
+        config.num_generations % per_iteration == 0,
+        "num_generations",
+        config.num_generations,
+        f"must be a multiple of {per_iteration} ("
+        + ("T'·K: the generations of one K-policy iteration, when budget_per = 'run'"
+           if config.budget_per == "run" else "T', the generations of one iteration")
+        + ")",
+    )
+    _check_episode_count(config)
     _positive_float(config, "sigma")
     _positive_float(config, "learning_rate")
     _positive_float(config, "ucb_c")
@@ -360,6 +417,37 @@ def validate(config: Config) -> None:
     )
     _validate_ablations(config)
     _validate_running(config)
+
+
+INT32_MAX = 2**31 - 1
+
+
+def _check_episode_count(config: Config) -> None:
+    """The run's episodes, warm-up and evaluations included, fit the int32 count the loop
+    keeps on the device (``edocs_jax.loop.nominal_budget``)."""
+    parents = ALGORITHMS[config.algo].num_parents(config)
+    per_iteration = parents * (config.generations_per_iteration * 2 * config.num_pairs + config.eval_episodes)
+    warm_up = config.archive_size * config.eval_episodes
+    iterations = config.total_generations // (config.generations_per_iteration * parents)
+    episodes = warm_up + iterations * per_iteration
+    if episodes <= INT32_MAX:
+        return
+    if warm_up + per_iteration > INT32_MAX:  # one iteration is already too many
+        most = (INT32_MAX - warm_up) // parents - config.eval_episodes
+        _require(
+            False, "num_pairs", config.num_pairs,
+            f"one iteration would play {warm_up + per_iteration:,} episodes with the warm-up, more than the "
+            f"{INT32_MAX:,} that the run's int32 count holds; at most {most // (2 * config.generations_per_iteration)} "
+            "pairs at these settings",
+        )
+    unit = config.generations_per_iteration * (config.num_selected if config.budget_per == "run" else 1)
+    generations_per_iteration = config.num_generations // iterations  # of num_generations, per iteration
+    most = (INT32_MAX - warm_up) // per_iteration * generations_per_iteration // unit * unit
+    _require(
+        False, "num_generations", config.num_generations,
+        f"the run would play {episodes:,} episodes (warm-up, then {iterations:,} iterations of {per_iteration:,}), "
+        f"more than the {INT32_MAX:,} that its int32 count holds; at most {most:,} at these settings",
+    )
 
 
 def bandit_arms(config: Config) -> tuple[float, ...]:

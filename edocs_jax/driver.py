@@ -336,6 +336,8 @@ def prepare(
 ) -> Prepared:
     """Everything before :func:`drive`'s loop: build the program, open the checkpoint folder
     and the TensorBoard sink, restore or warm up, compile the chunk."""
+    if resume is True and config.checkpoint_dir is not None and not checkpoint_lib.steps(config.checkpoint_dir):
+        raise checkpoint_lib.no_checkpoint_error(config.checkpoint_dir)  # before building, and making the folder
     seeds_axis = seeds is not None
     if seeds_axis:
         config = config.replace(seed=seeds[0])

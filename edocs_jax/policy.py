@@ -7,6 +7,7 @@ the archive, every parent and every perturbation is a row of a (N, P) array.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 
 import flax.linen as nn
@@ -79,6 +80,14 @@ class Policy:
     num_params: int = flax.struct.field(pytree_node=False)
     init_flat: Callable[[jax.Array], jax.Array] = flax.struct.field(pytree_node=False)
     act: Callable[[jax.Array, jax.Array, ObsStats], jax.Array] = flax.struct.field(pytree_node=False)
+
+
+def count_params(obs_size: int, action_size: int, hidden_sizes: Sequence[int]) -> int:
+    """The parameters of :func:`make_policy`'s network, counted from its shapes alone
+    (``jax.eval_shape``: nothing is allocated, however large the network)."""
+    network = MLP(tuple(hidden_sizes), action_size)
+    shapes = jax.eval_shape(network.init, jax.random.key(0), jax.ShapeDtypeStruct((obs_size,), jnp.float32))
+    return sum(math.prod(leaf.shape) for leaf in jax.tree.leaves(shapes))
 
 
 def make_policy(obs_size: int, action_size: int, hidden_sizes: Sequence[int], normalize: bool = True) -> Policy:

@@ -22,11 +22,11 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from edocs_jax import envs, es, selection
+from edocs_jax import envs, es, selection, sizes
 from edocs_jax import sharding as sharding_lib
 from edocs_jax.config import Config, bandit_arms
 from edocs_jax.loop import iteration
-from edocs_jax.policy import make_policy
+from edocs_jax.policy import count_params, make_policy
 from edocs_jax.state import Context, LoopState
 
 
@@ -90,9 +90,16 @@ def build(config: Config, env: Any = None, num_seeds: int = 1) -> tuple[Context,
     num_parents = algorithm.num_parents(config)
     if env is None:
         env = make_env(config, num_seeds)
-    obs_size, action_size, descriptor_size = envs.check_contract(env)
+    (obs_size, action_size, descriptor_size), reset_state = envs.base.checked_reset_state(env)
     config = resolve(config, env)
     spec = envs.task_spec(env)
+    mesh = sharding_lib.make_mesh(config.devices, num_parents * 2 * config.num_pairs)
+    # Before the policy's parameters are made: a network too large for the device is refused
+    # in one line rather than aborting the process inside XLA.
+    sizes.check_run_fits(
+        config, count_params(obs_size, action_size, config.hidden_sizes), num_parents,
+        sizes.state_bytes(reset_state), num_seeds, sharding_lib.num_devices(mesh),
+    )
     policy = make_policy(obs_size, action_size, config.hidden_sizes, config.normalize_observations)
     if config.behavior == "action":
         descriptor_size = config.behavior_states * action_size
@@ -107,7 +114,7 @@ def build(config: Config, env: Any = None, num_seeds: int = 1) -> tuple[Context,
         descriptor_size=descriptor_size,
         num_parents=num_parents,
         num_iterations=selection.num_iterations(algorithm, config),
-        mesh=sharding_lib.make_mesh(config.devices, num_parents * 2 * config.num_pairs),
+        mesh=mesh,
     )
     return ctx, algorithm
 

@@ -180,6 +180,13 @@ def check_contract(env: Any) -> tuple[int, int, int]:
     rather than ``env.observation_size``, which on MJX runs an un-jitted reset. The
     optional task attributes (module docstring) are checked too, when present.
     """
+    return checked_reset_state(env)[0]
+
+
+def checked_reset_state(env: Any) -> tuple[tuple[int, int, int], Any]:
+    """:func:`check_contract`'s sizes, and the abstract ``State`` of ``env.reset`` that it
+    checked (tracing an MJX reset takes seconds: a caller that needs the state's shapes too
+    traces it once)."""
     for name in ("reset", "step"):
         if not callable(getattr(env, name, None)):
             raise ValueError(f"env has no callable {name}(); {CONTRACT}")
@@ -206,7 +213,7 @@ def check_contract(env: Any) -> tuple[int, int, int]:
         raise ValueError(f"env.step changes the observation shape {obs.shape} -> {stepped.obs.shape}; {CONTRACT}")
     _check_same_layout(state, stepped)
     _check_task_attributes(env, state, stepped, int(descriptor.shape[0]))
-    return int(obs.shape[0]), action_size, int(descriptor.shape[0])
+    return (int(obs.shape[0]), action_size, int(descriptor.shape[0])), state
 
 
 def _is_float(leaf: Any) -> bool:

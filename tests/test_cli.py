@@ -258,3 +258,91 @@ def test_the_seconds_of_compiling_are_said_on_screen(capsys):
     with CompileNotice(enabled=False):
         pass
     assert capsys.readouterr().err == ""
+
+
+# -- a new user's list: every input a one-line error, and nothing left behind ------------------
+
+
+def test_sizes_past_the_counters_or_the_memory_are_one_line_and_leave_no_folder(capsys, tmp_path, monkeypatch):
+    from edocs_jax import sizes
+
+    monkeypatch.setattr(sizes, "host_memory_bytes", lambda: 16 * 10**9)  # a 16 GB machine, whatever runs this
+    common = ["--results-dir", str(tmp_path), *TINY_FLAGS]
+    message = error_of([*common, "--num-generations", "100000000000005"], capsys)
+    assert "--num-generations 100000000000005 is invalid: the run would play 1,620,000,000,000,089 episodes" in message
+    message = error_of([*common, "--num-pairs", "100000000"], capsys)
+    assert "--num-pairs 100000000 is invalid: one iteration would play" in message
+    # P = 2·10⁵ + 10⁵ + 10¹⁰ + 10⁵ + 2·10⁵ + 2 parameters: 8 archived policies alone are 320 GB.
+    message = error_of([*common, "--hidden-sizes", "100000", "100000"], capsys)
+    assert "the run would hold at least 1.28 TB on one device (archive 320 GB, noise 960 GB" in message
+    assert "10,000,600,002 parameters from --hidden-sizes 100000 100000" in message
+    assert "more than the 16 GB of this machine's memory (CPU): lower --hidden-sizes, --archive-size or --num-pairs" \
+        in message
+    # The default policy (1 218 parameters on the maze) in 10⁷ archive slots: 48.7 GB.
+    message = error_of(["--results-dir", str(tmp_path), "--archive-size", "10000000", "--compare", "none"], capsys)
+    assert "the run would hold at least" in message and "(archive 48.7 GB," in message
+    # K past the archive is the mistake told, not the generations rule that K breaks too.
+    message = error_of([*common, "--num-selected", "30"], capsys)
+    assert "--num-selected 30 is invalid: K must be <= --archive-size (l = 8)" in message
+    error_of([*common, "--devices", "3"], capsys)
+    error_of([*common, "--resume"], capsys)
+    assert list(tmp_path.iterdir()) == []  # no empty results folder left by any of them
+
+
+def test_an_empty_results_dir_is_refused(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    message = error_of(["--results-dir", "", *TINY_FLAGS], capsys)
+    assert "--results-dir '': name a folder (made if missing); the default is results" in message
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_help_says_what_none_means_on_the_command_line(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "None: the results folder's checkpoints/" in text and "None: the results folder's metrics.jsonl" in text
+    assert "None: the first multiple of --log-every from 10" in text
+    assert "None: no checkpoints" not in text and "JSONL file that gets one line of metrics per iteration as the run " \
+        "goes (appended and flushed after every chunk); None: none" not in text
+
+
+def test_running_out_of_memory_is_one_line(capsys, tmp_path, monkeypatch):
+    import jax
+
+    from edocs_jax import api
+
+    def exhausted(*args, **kwargs):
+        raise jax.errors.JaxRuntimeError("RESOURCE_EXHAUSTED: Out of memory while trying to allocate 48.70GiB.\n"
+                                         "BufferAssignment OOM Debugging.")
+
+    monkeypatch.setattr(api, "train", exhausted)
+    message = error_of(["--results-dir", str(tmp_path), *TINY_FLAGS], capsys)
+    assert "the run ran out of memory on cpu (RESOURCE_EXHAUSTED: Out of memory while trying to allocate 48.70GiB.)" \
+        in message and "lower --hidden-sizes" in message
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_resume_after_a_changed_flag_names_the_stopped_run_and_the_flag(tmp_path, capsys):
+    from edocs_jax import checkpoint, train
+
+    argv = ["--results-dir", str(tmp_path), "--compare", "none", *TINY_FLAGS]
+    config = cli.parse(argv)[1]
+    folder = cli.run_folder(tmp_path, resolve(config, envs.make(config.env)))
+    stopped = train(config.replace(checkpoint_dir=str(folder / "checkpoints")), on_chunk=lambda done, state: True)
+    assert not stopped.finished and checkpoint.steps(folder / "checkpoints") == [2]
+
+    message = error_of([*argv, "--sigma", "0.1", "--resume"], capsys)
+    assert f"--resume: {tmp_path}/point_maze_edocs_seed0-" in message
+    assert "holds no checkpoint of this config" in message
+    assert f"The stopped run of point_maze EDO-CS in {folder}/ (saved at iteration 2)" in message
+    assert "--sigma 0.05 there, 0.1 now." in message
+    assert "run the same command with --sigma 0.05 (its values); to start this changed config afresh, leave out " \
+           "--resume" in message
+    assert sorted(p.name for p in tmp_path.iterdir()) == [folder.name]  # nothing made for the changed config
+
+    # --auto-resume starts the changed config afresh, and says so.
+    assert cli.run([*argv, "--sigma", "0.1", "--auto-resume"]) != folder
+    assert f"note: starting point_maze EDO-CS afresh in {tmp_path}/point_maze_edocs_seed0-" in capsys.readouterr().err
+    # The way back the message names: the stopped run continues unchanged.
+    assert cli.run([*argv, "--sigma", "0.05", "--resume"]) == folder
+    assert json.loads((folder / "archive.json").read_text())["config"]["sigma"] == 0.05

@@ -131,3 +131,87 @@ def test_paper_refuses_unknown_fields_and_a_behavior_without_its_threshold():
     with pytest.raises(ValueError, match="insert_threshold"):
         Config.paper("hopper", behavior="final_state")
     assert Config.paper("hopper", behavior="final_state", insert_threshold=0.5).behavior == "final_state"
+
+
+# -- a new user's inputs: a misspelt field, NumPy numbers, a budget past the counters ----------
+
+
+def test_a_misspelt_field_is_refused_with_the_closest_field_names():
+    from edocs_jax.config import UnknownFieldError
+
+    for make in (lambda: Config(num_generation=60), lambda: Config().replace(num_generation=60)):
+        with pytest.raises(UnknownFieldError, match="no field 'num_generation'; did you mean 'num_generations'"):
+            make()
+    for kind in (TypeError, ValueError):  # both kinds, as a caller may catch either
+        with pytest.raises(kind):
+            Config(num_generation=60)
+    with pytest.raises(ValueError, match="no field 'zzz'; its fields: env, algo, seed"):
+        Config(zzz=1)
+
+
+def test_numpy_numbers_and_lists_are_the_config_they_read_as():
+    import numpy as np
+
+    config = Config(seed=np.int64(3), sigma=np.float64(0.1), num_pairs=np.int32(8), quiet=np.bool_(True),
+                    hidden_sizes=[64, np.int32(64)], lambda_arms=[np.float32(0.0), 0.5])
+    assert config == Config(seed=3, sigma=0.1, num_pairs=8, quiet=True, hidden_sizes=(64, 64), lambda_arms=(0.0, 0.5))
+    assert [type(v) for v in (config.seed, config.sigma, config.num_pairs, config.quiet)] == [int, float, int, bool]
+    assert type(config.hidden_sizes) is tuple and [type(h) for h in config.hidden_sizes] == [int, int]
+    assert hash(config) == hash(Config(seed=3, sigma=0.1, num_pairs=8, quiet=True, hidden_sizes=(64, 64)))
+    with pytest.raises(ValueError, match="seed"):
+        Config(seed=np.float64(3.5))
+
+
+def test_the_simplest_rule_is_told_first():
+    # K past the archive is the mistake, not the generations that K makes a non-multiple.
+    with pytest.raises(ValueError, match=r"Config.num_selected = 30 is invalid: K must be <= archive_size"):
+        Config(num_selected=30)
+
+
+def episodes_of(algo: str = "edocs", **changes: int) -> int:
+    """The episodes a run of ``Config``'s defaults with ``changes`` plays, counted
+    independently: the warm-up's l·e, then per iteration each parent's T' generations of 2n
+    rollouts and its evaluation."""
+    fields = {"num_generations": 2000, "generations_per_iteration": 10, "num_selected": 5, "num_pairs": 50,
+              "archive_size": 20, "eval_episodes": 1, **changes}
+    parents = 1 if algo in ("vanilla_es", "nsr_es") else fields["num_selected"]
+    iterations = fields["num_generations"] // (fields["generations_per_iteration"] * parents)
+    per_parent = fields["generations_per_iteration"] * 2 * fields["num_pairs"] + fields["eval_episodes"]
+    return fields["archive_size"] * fields["eval_episodes"] + iterations * parents * per_parent
+
+
+@pytest.mark.parametrize("algo", ["edocs", "vanilla_es"])
+def test_a_budget_past_the_int32_episode_count_is_refused_with_the_largest_that_fits(algo):
+    import re
+
+    with pytest.raises(ValueError, match="Config.num_generations = 100000000000000 is invalid") as refused:
+        Config(algo=algo, num_generations=10**14)
+    message = str(refused.value)
+    assert f"the run would play {episodes_of(algo, num_generations=10**14):,} episodes" in message
+    most = int(re.search(r"at most ([\d,]+) at these settings", message).group(1).replace(",", ""))
+    Config(algo=algo, num_generations=most)  # the largest is valid ...
+    assert episodes_of(algo, num_generations=most) <= 2**31 - 1
+    with pytest.raises(ValueError, match="num_generations"):  # ... and the next multiple (T'·K = 50) is not
+        Config(algo=algo, num_generations=most + 50)
+    assert episodes_of(algo, num_generations=most + 50) > 2**31 - 1
+
+
+def test_one_iteration_past_the_episode_count_names_num_pairs():
+    import re
+
+    with pytest.raises(ValueError, match=r"Config.num_pairs = 100000000 is invalid: one iteration") as refused:
+        Config(num_pairs=10**8)
+    most = int(re.search(r"at most (\d+) pairs", str(refused.value)).group(1))
+    one_iteration = episodes_of(num_generations=50, num_pairs=most)  # the warm-up and one iteration
+    assert one_iteration <= 2**31 - 1 < episodes_of(num_generations=50, num_pairs=most + 1)
+
+
+@pytest.mark.parametrize("function", ["train", "train_seeds", "train_variants"])
+def test_the_training_functions_say_that_they_take_a_config(function):
+    call = {"train": lambda c: edocs_jax.train(c), "train_seeds": lambda c: edocs_jax.train_seeds(c, [0]),
+            "train_variants": lambda c: edocs_jax.train_variants([c], [0])}[function]
+    with pytest.raises(TypeError, match=rf"{function} takes an edocs_jax.Config, got str 'point_maze'; for the env "
+                                        rf"'point_maze': {function}\(Config\(env='point_maze'\)\)"):
+        call("point_maze")
+    with pytest.raises(TypeError, match=rf"got dict \{{'seed': 1\}}; for a dict of fields: {function}\(Config"):
+        call({"seed": 1})

@@ -268,10 +268,20 @@ def test_checkpoint_every_saves_into_the_results_folder(tmp_path):
     assert checkpoint.steps(out / "checkpoints") == [2, 4]
 
 
-def test_the_default_interval_is_rounded_to_chunk_ends_and_a_given_one_kept():
-    assert cli.checkpoint_interval(Config(log_every=4)) == 12  # the default 10, on a chunk end
-    assert cli.checkpoint_interval(Config(log_every=5)) == 10
-    assert cli.checkpoint_interval(Config(log_every=4, checkpoint_every=6)) == 6  # Config then names the mistake
+def test_the_default_interval_is_rounded_to_chunk_ends_and_a_given_one_honoured_or_refused(capsys):
+    assert cli.parse(["--log-every", "4"])[1].checkpoint_every == 12  # the default 10, on a chunk end
+    assert cli.parse(["--log-every", "5"])[1].checkpoint_every == 10
+    assert cli.parse(["--log-every", "3", "--checkpoint-every", "12"])[1].checkpoint_every == 12
+    # A value given is never rounded: 10 with --log-every 3 is refused, not saved every 12.
+    for argv, nearest in ((["--log-every", "3", "--checkpoint-every", "10"], "9 or 12"),
+                          (["--checkpoint-every", "7"], "10"), (["--log-every", "4", "--checkpoint-every", "2"], "4")):
+        with pytest.raises(SystemExit) as exit_:
+            cli.main(argv)
+        assert exit_.value.code == 2
+        err = " ".join(line.strip("│ ") for line in capsys.readouterr().err.splitlines())
+        every, log_every = argv[-1], (argv[1] if argv[0] == "--log-every" else "10")
+        assert f"--checkpoint-every {every} is invalid: must be a multiple of --log-every ({log_every})" in err
+        assert f"({nearest} would do)" in err and "Traceback" not in err
     with pytest.raises(ValueError, match="checkpoint_every.*multiple of log_every"):
         Config(log_every=4, checkpoint_every=6, checkpoint_dir="ck")
 
