@@ -72,14 +72,16 @@ class UsageError(Exception):
 class Stopped(Exception):
     """A run stopped by a signal (``signum``) after ``iteration`` of ``total`` iterations (None:
     not known, it had not reached its loop), its latest checkpoint ``saved`` (None: none) in
-    ``checkpoint_dir``."""
+    ``checkpoint_dir``. ``comparison``: the algorithm of the comparison run that the signal
+    stopped, after the main run had finished (None: the main run stopped)."""
 
     def __init__(
-        self, signum: int, iteration: int | None, total: int | None, saved: int | None, checkpoint_dir: str | None
+        self, signum: int, iteration: int | None, total: int | None, saved: int | None, checkpoint_dir: str | None,
+        comparison: str | None = None,
     ):
-        super().__init__(signum, iteration, total, saved, checkpoint_dir)
-        self.signum, self.iteration, self.total, self.saved, self.checkpoint_dir = (
-            signum, iteration, total, saved, checkpoint_dir
+        super().__init__(signum, iteration, total, saved, checkpoint_dir, comparison)
+        self.signum, self.iteration, self.total, self.saved, self.checkpoint_dir, self.comparison = (
+            signum, iteration, total, saved, checkpoint_dir, comparison
         )
 
 
@@ -417,6 +419,11 @@ def check_checkpoints(config: Config, resume: bool | str, default: bool = False)
 # -- the run and its summary ------------------------------------------------------------------
 
 
+def plural(count: int, noun: str) -> str:
+    """``1 iteration``, ``2 iterations``."""
+    return f"{count} {noun}" if count == 1 else f"{count} {noun}s"
+
+
 def budget_line(config: Config) -> str:
     """What a run will do, in iterations and ES generations, before it starts."""
     from edocs_jax.selection import get, num_iterations
@@ -426,7 +433,7 @@ def budget_line(config: Config) -> str:
     per_iteration = f"{parents} policies × " if parents > 1 else ""
     total = iterations * parents * config.generations_per_iteration
     return (
-        f"{display_name(config.algo)} on {config.env}, seed {config.seed}: {iterations} iterations "
+        f"{display_name(config.algo)} on {config.env}, seed {config.seed}: {plural(iterations, 'iteration')} "
         f"of {per_iteration}T' = {config.generations_per_iteration} ES generations ({total} in all), "
         f"each generation n = {config.num_pairs} antithetic pairs"
     )
@@ -480,8 +487,7 @@ def run_one(
     if config.metrics_path is None or not checkpoints:
         config = config.replace(metrics_path=str(out / "metrics.jsonl"))
     default = config.checkpoint_dir == str(default_checkpoints)
-    resumable = bool(resume) and config.checkpoint_dir is not None and bool(checkpoint.steps(config.checkpoint_dir))
-    if report.is_finished(out) and not resumable:
+    if report.is_finished(out):  # shown, not resumed: its last checkpoint would run no iteration
         if not checkpoints:  # the comparison: the same config and seed give the same result, so it stands
             return out, report.final_metrics(out), {}
         if not args.overwrite:
@@ -644,7 +650,7 @@ def check_folder(flag: str, folder: Path, make: bool = True) -> None:
         if not parent.is_dir():
             raise UsageError(f"{flag} {folder}: cannot make the folder (Not a directory: {parent}); name a folder.")
         if not os.access(parent, os.W_OK | os.X_OK):
-            raise UsageError(f"{flag} {folder}: this user cannot write into {parent}; name a writable folder.")
+            raise UsageError(f"{flag} {folder}: {cannot_write(parent)}; name a writable folder.")
         return
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -652,7 +658,16 @@ def check_folder(flag: str, folder: Path, make: bool = True) -> None:
         reason = error.strerror or type(error).__name__
         raise UsageError(f"{flag} {folder}: cannot make the folder ({reason}); name a writable folder.") from None
     if not os.access(folder, os.W_OK | os.X_OK):
-        raise UsageError(f"{flag} {folder}: this user cannot write into it; name a writable folder.")
+        raise UsageError(f"{flag} {folder}: {cannot_write(folder)}; name a writable folder.")
+
+
+def cannot_write(folder: Path) -> str:
+    """Why nothing can be written into ``folder``: a read-only file system, or this user's permissions."""
+    try:
+        read_only = bool(os.statvfs(folder).f_flag & os.ST_RDONLY)
+    except OSError:
+        read_only = False
+    return f"{folder} is on a read-only file system" if read_only else f"this user cannot write into {folder}"
 
 
 def check_output_folders(config: Config) -> None:
@@ -685,6 +700,12 @@ def remove_unresumable(out: Path, config: Config) -> None:
 def stopped_line(stopped: Stopped, argv: list[str]) -> str:
     """The one line printed when a signal stops a run: where it stopped, and how to go on."""
     name = signal.Signals(stopped.signum).name
+    if stopped.comparison is not None:
+        return (
+            f"Stopped by {name} during the comparison run ({display_name(stopped.comparison)}); the main run had "
+            f"finished, its last checkpoint is in {stopped.checkpoint_dir}. Continue with: {resume_command(argv)} "
+            "(it runs only the comparison)"
+        )
     if stopped.saved is None:
         return f"Stopped by {name} before the first checkpoint: nothing was saved; run the same command to start again."
     where = f" at iteration {stopped.iteration} of {stopped.total}" if stopped.iteration is not None else ""
@@ -809,7 +830,7 @@ def _main(argv: list[str]) -> Path:
 
             folder = config.checkpoint_dir or str(out / "checkpoints")
             saved = checkpoint.steps(folder)
-            raise Stopped(stopped.signum, None, None, saved[-1] if saved else None, folder) from None
+            raise Stopped(stopped.signum, None, None, saved[-1] if saved else None, folder, other) from None
         lines.append(summary_line(baseline, baseline_final, ", at the same budget,"))
         if sharding.is_writer():
             paths["comparison_png"] = write_comparison(out, baseline_out, env)

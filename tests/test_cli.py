@@ -346,3 +346,41 @@ def test_resume_after_a_changed_flag_names_the_stopped_run_and_the_flag(tmp_path
     # The way back the message names: the stopped run continues unchanged.
     assert cli.run([*argv, "--sigma", "0.05", "--resume"]) == folder
     assert json.loads((folder / "archive.json").read_text())["config"]["sigma"] == 0.05
+
+
+def test_small_things_a_new_user_trips_on(tmp_path, monkeypatch):
+    import signal
+
+    assert cli.budget_line(Config(num_generations=50, generations_per_iteration=10)).startswith(
+        "EDO-CS on point_maze, seed 0: 1 iteration of 5 policies × T' = 10 ES generations (50 in all)")
+    assert " 40 iterations of " in cli.budget_line(Config())
+    # A stop during the comparison says so, and that --resume runs only the comparison.
+    line = cli.stopped_line(cli.Stopped(signal.SIGINT, None, None, 40, "ck", "vanilla_es"), ["--seed", "1"])
+    assert line.startswith("Stopped by SIGINT during the comparison run (Vanilla ES); the main run had finished, its "
+                           "last checkpoint is in ck. Continue with: ")
+    assert line.endswith("--seed 1 --resume (it runs only the comparison)")
+    # A read-only file system is told from a user's permissions.
+    import os
+
+    class ReadOnly:
+        f_flag = os.ST_RDONLY
+
+    assert cli.cannot_write(tmp_path) == f"this user cannot write into {tmp_path}"
+    monkeypatch.setattr(os, "statvfs", lambda path: ReadOnly())
+    assert cli.cannot_write(tmp_path) == f"{tmp_path} is on a read-only file system"
+
+
+def test_resume_of_a_finished_run_shows_it_without_training(tmp_path, monkeypatch, capsys):
+    from edocs_jax import api
+
+    argv = ["--results-dir", str(tmp_path), "--compare", "none", *TINY_FLAGS]
+    folder = finished_folder(tmp_path, argv)
+    (folder / "checkpoints" / "4").mkdir(parents=True)
+    monkeypatch.setattr("edocs_jax.checkpoint.steps", lambda directory: [4])
+
+    def no_training(*args, **kwargs):
+        raise AssertionError("a finished run was trained again")
+
+    monkeypatch.setattr(api, "train", no_training)
+    assert cli.run([*argv, "--resume"]) == folder
+    assert capsys.readouterr().out.startswith(f"{folder}/ already holds the finished results of this run")
