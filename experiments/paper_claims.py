@@ -1,0 +1,270 @@
+"""The paper's claims as :class:`~experiments.paper_rules.Rule` values, in REPRODUCTION.md's order.
+
+Each rule's text is the one REPRODUCTION.md shows; :func:`verdicts` gives every rule's verdict
+on a set of records (``experiments/paper_report.py`` writes them into ``summary.md``).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from experiments.paper_rules import (  # noqa: E402
+    SEED_MAJORITY,
+    Rule,
+    at_goal,
+    at_share,
+    average_ranks,
+    centre_gaps,
+    generations_to_goal,
+    labelled_spreads,
+    mean,
+    metric,
+    modes_learned,
+    rank_test,
+    verdict,
+)
+
+ANTWALL_GOAL_RADIUS = 1.0  # AntWall.goal_radius (edocs_jax/envs/antwall.py)
+ANTWALL_THRESHOLD = 0.5  # AntWall.insert_threshold: behaviours closer than this are the same behaviour
+K_PARENT = ("edocs", "qd_rl", "dvd_es", "cvt_es", "me_es")
+OTHER_BASELINES = ("vanilla_es", "nsr_es", "dvd_es", "cvt_es", "me_es")
+TABLE_2_ALGOS = ("edocs", "qd_rl", "me_es", "dvd_es", "cvt_es", "nsr_es", "vanilla_es")
+FWDBWD = ("halfcheetah_fwdbwd", "ant_fwdbwd")
+TEST_ROWS = (("halfcheetah_fwdbwd", "fwd"), ("halfcheetah_fwdbwd", "bwd"), ("ant_fwdbwd", "fwd"), ("ant_fwdbwd", "bwd"))
+STANDARD = ("hopper", "walker2d", "ant", "humanoid")
+FIGURE_3_ALGOS = ("edocs", "qd_rl", "vanilla_es", "nsr_es", "dvd_es", "cvt_es")
+EARLY = 0.2  # "the early stage": the first fifth of the run
+
+
+def keys(envs: tuple[str, ...] | str, algos: tuple[str, ...]) -> tuple[str, ...]:
+    envs = (envs,) if isinstance(envs, str) else envs
+    return tuple(f"{env}/{algo}" for env in envs for algo in algos)
+
+
+def seeds_at_end(record: dict[str, Any], name: str) -> int:
+    """Seeds whose yes/no score ``name`` is yes at the end of the run."""
+    return int((metric(record, name)[:, -1] > 0.5).sum())
+
+
+def fails_the_wall(record: dict[str, Any]) -> bool:
+    """Figure 2's *fails*: its best policy ends past the wall in at most one seed."""
+    return seeds_at_end(record, "best_policy_past_wall") <= 1
+
+
+def goal_seeds(record: dict[str, Any]) -> int:
+    """Seeds whose best policy is at the goal at the end."""
+    return int(at_goal(record, ANTWALL_GOAL_RADIUS)[:, -1].sum())
+
+
+# -- Figure 2 -------------------------------------------------------------------------------
+
+
+def _both_fail(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    counts = {k: seeds_at_end(v, "best_policy_past_wall") for k, v in r.items()}
+    return all(fails_the_wall(v) for v in r.values()), "seeds past the wall: " + ", ".join(
+        f"{k.split('/')[1]} {n}" for k, n in counts.items())
+
+
+def _nsr_fast_then_trapped(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    nsr = mean(at_share(r["antwall/nsr_es"], "best_reward", EARLY))
+    others = {k.split("/")[1]: mean(at_share(v, "best_reward", EARLY)) for k, v in r.items() if k != "antwall/nsr_es"}
+    fast, trapped = all(nsr > o for o in others.values()), fails_the_wall(r["antwall/nsr_es"])
+    return fast and trapped, (f"at 20 %: NSR-ES {nsr:.4g}, highest other {max(others.values()):.4g}; NSR-ES past the "
+                              f"wall at the end in {seeds_at_end(r['antwall/nsr_es'], 'best_policy_past_wall')} seeds")
+
+
+def _only_qd_rl(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    qd = goal_seeds(r["antwall/qd_rl"])
+    others = {k.split("/")[1]: goal_seeds(v) for k, v in r.items() if k != "antwall/qd_rl"}
+    return qd >= SEED_MAJORITY and all(n <= 1 for n in others.values()), (
+        f"seeds at the goal at the end: qd_rl {qd}, " + ", ".join(f"{a} {n}" for a, n in others.items()))
+
+
+def _edocs_faster(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    edocs, qd = (generations_to_goal(r[f"antwall/{a}"], ANTWALL_GOAL_RADIUS) for a in ("edocs", "qd_rl"))
+    p = rank_test(edocs, qd, "less")
+    held = goal_seeds(r["antwall/edocs"]) >= SEED_MAJORITY and np.median(edocs) <= 0.5 * np.median(qd) and p < 0.05
+    return bool(held), (f"EDO-CS at the goal in {goal_seeds(r['antwall/edocs'])} seeds; median generations to it "
+                        f"{np.median(edocs):.0f} against QD-RL's {np.median(qd):.0f}; p = {p:.3g}")
+
+
+# -- Figure 4 -------------------------------------------------------------------------------
+
+
+def _clusters_differ(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    from experiments.paper_rules import NotRecorded
+
+    snapshots = [s for s in r["antwall/edocs"].get("snapshots") or [] if s.get("labels") is not None]
+    if not snapshots:
+        raise NotRecorded("antwall/edocs holds no snapshot with the selection's labels")
+    closest = min(centre_gaps(d, v, labels).min(initial=np.inf)
+                  for s in snapshots for d, v, labels in zip(s["descriptors"], s["valid"], s["labels"], strict=True))
+    return bool(closest > ANTWALL_THRESHOLD), (
+        f"closest pair of cluster centres over {len(snapshots)} snapshots: {closest:.3g} m (behaviours closer than "
+        f"{ANTWALL_THRESHOLD} m are one)")
+
+
+def _clusters_spread(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    from experiments.paper_rules import NotRecorded
+
+    record = r["antwall/edocs"]
+    spreads = labelled_spreads(record)
+    quarter = 0.25 * record["budget"]["iterations"]
+    early = [(i, s) for i, s in spreads if i >= quarter]
+    if len(early) < 2:
+        raise NotRecorded("antwall/edocs has fewer than two labelled snapshots from 25 % of its budget on")
+    (i0, first), (i1, last) = early[0], early[-1]
+    wider = int((last > first).sum())
+    return wider >= SEED_MAJORITY, (f"mean distance between cluster centres, iteration {i0} -> {i1}: "
+                                    f"{mean(first):.3g} -> {mean(last):.3g} m; wider in {wider} seeds")
+
+
+# -- Table 2 --------------------------------------------------------------------------------
+
+
+def _row(record: dict[str, Any], direction: str) -> np.ndarray:
+    return metric(record, f"archive_max_{direction}")[:, -1]
+
+
+def _edocs_best_in_each_mode(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    rows = [[mean(_row(r[f"{env}/{a}"], d)) for a in TABLE_2_ALGOS] for env, d in TEST_ROWS]
+    highest = all(row[0] == max(row) for row in rows)
+    ranks = average_ranks([np.asarray(row) for row in rows])
+    return bool(highest and ranks[0] == ranks.min() == 1.0), f"EDO-CS's Performance Ranking {ranks[0]:.3g}"
+
+
+def _modes(r: dict[str, dict[str, Any]], algo: str) -> dict[str, set[str]]:
+    return {env: modes_learned(r[f"{env}/{algo}"]) for env in FWDBWD}
+
+
+def _shown(modes: dict[str, set[str]]) -> str:
+    return "; ".join(f"{env}: {', '.join(sorted(m)) or 'none'}" for env, m in modes.items())
+
+
+def _vanilla_one_mode(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    modes = _modes(r, "vanilla_es")
+    return all(len(m) == 1 for m in modes.values()), "modes learned: " + _shown(modes)
+
+
+def _dvd_modes(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    modes = _modes(r, "dvd_es")
+    return len(modes["ant_fwdbwd"]) == 2 and len(modes["halfcheetah_fwdbwd"]) == 1, "modes learned: " + _shown(modes)
+
+
+def _four_learn_both(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    found = {a: _modes(r, a) for a in ("nsr_es", "me_es", "cvt_es", "qd_rl")}
+    held = all(len(m) == 2 for modes in found.values() for m in modes.values())
+    return held, " | ".join(f"{a}: {_shown(m)}" for a, m in found.items())
+
+
+def _all_above_vanilla(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    above = {a: sum(mean(_row(r[f"{env}/{a}"], d)) > mean(_row(r[f"{env}/vanilla_es"], d)) for env, d in TEST_ROWS)
+             for a in TABLE_2_ALGOS if a != "vanilla_es"}
+    return all(n >= 3 for n in above.values()), "rows above Vanilla ES: " + ", ".join(
+        f"{a} {n}/4" for a, n in above.items())
+
+
+# -- Figure 3 -------------------------------------------------------------------------------
+
+
+def _edocs_best_final(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    finals = {env: {a: mean(metric(r[f"{env}/{a}"], "best_reward")[:, -1]) for a in FIGURE_3_ALGOS}
+              for env in STANDARD}
+    top = {env: max(v, key=v.get) for env, v in finals.items()}
+    return all(t == "edocs" for t in top.values()), "highest final mean: " + ", ".join(
+        f"{env} {a}" for env, a in top.items())
+
+
+def _humanoid_early_then_limited(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    edocs = r["humanoid/edocs"]
+    early, final = mean(at_share(edocs, "best_reward", EARLY)), mean(metric(edocs, "best_reward")[:, -1])
+    parts, held = [], False
+    for a in ("vanilla_es", "nsr_es"):
+        run = r[f"humanoid/{a}"]
+        a_early, a_final = mean(at_share(run, "best_reward", EARLY)), mean(metric(run, "best_reward")[:, -1])
+        held |= a_early > early and a_final < final
+        parts.append(f"{a} {a_early:.4g} early, {a_final:.4g} final")
+    return held, f"EDO-CS {early:.4g} early, {final:.4g} final; " + "; ".join(parts)
+
+
+def _dominated(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    shares = np.arange(1, 21) / 20
+    counts = {}
+    for env in STANDARD:
+        for a in ("dvd_es", "qd_rl"):
+            counts[f"{env} {a}"] = sum(mean(at_share(r[f"{env}/edocs"], "best_reward", s))
+                                       >= mean(at_share(r[f"{env}/{a}"], "best_reward", s)) for s in shares)
+    return all(n == 20 for n in counts.values()), "shares with EDO-CS at or above: " + ", ".join(
+        f"{k} {n}/20" for k, n in counts.items())
+
+
+RULES: tuple[Rule, ...] = (
+    Rule("Figure 2", "both Vanilla ES and DvD-ES fail to get past the wall",
+         "Vanilla ES and DvD-ES each fail (best policy past the wall at the end in at most one seed)",
+         keys("antwall", ("vanilla_es", "dvd_es")), _both_fail),
+    Rule("Figure 2", "NSR-ES can converge fast, but will finally get trapped into a local optimum",
+         "NSR-ES's mean best reward at 20 % of the budget is above every K-parent algorithm's; it fails at the end",
+         keys("antwall", ("nsr_es", *K_PARENT)), _nsr_fast_then_trapped),
+    Rule("Figure 2", "only QD-RL can finally obtain the optimal policy",
+         "QD-RL's best policy ends at the goal in at least four seeds; no other baseline's in more than one",
+         keys("antwall", ("qd_rl", *OTHER_BASELINES)), _only_qd_rl),
+    Rule("Figure 2", "EDO-CS can converge to the optimal policy much faster",
+         "EDO-CS's best policy ends at the goal in at least four seeds, its median generations to the goal are at "
+         "most half of QD-RL's, and the one-sided rank test gives p < 0.05",
+         keys("antwall", ("edocs", "qd_rl")), _edocs_faster),
+    Rule("Figure 4", "the solutions in the archive can always be partitioned into clusters with different behaviors",
+         "at every labelled snapshot of every seed, every two cluster centres lie farther apart than the insertion "
+         "threshold (0.5 m)", keys("antwall", ("edocs",)), _clusters_differ),
+    Rule("Figure 4", "as the optimization goes, the clusters can spread different regions of the behavior space better",
+         "the mean distance between the cluster centres is larger at the last labelled snapshot than at the first "
+         "from 25 % of the budget on, in at least four seeds", keys("antwall", ("edocs",)), _clusters_spread),
+    Rule("Table 2", "EDO-CS can learn any modal, and always achieves the highest quality in each modal",
+         "EDO-CS's mean is the highest in each of the four test rows and its Performance Ranking is 1",
+         keys(FWDBWD, TABLE_2_ALGOS), _edocs_best_in_each_mode),
+    Rule("Table 2", "Vanilla ES which maintains one policy can only learn a single modal",
+         "Vanilla ES learns exactly one mode of each task (a mode: at least four seeds' archives hold a policy "
+         "that ends 20 m or more that way)", keys(FWDBWD, ("vanilla_es",)), _vanilla_one_mode),
+    Rule("Table 2", "DvD-ES can learn both modals in AntFwdBwd, but a single modal in HalfCheetahFwdBwd",
+         "DvD-ES learns both modes of AntFwdBwd and exactly one of HalfCheetahFwdBwd",
+         keys(FWDBWD, ("dvd_es",)), _dvd_modes),
+    Rule("Table 2", "NSR-ES, ME-ES, CVT-ES and QD-RL can learn both modals in both environments",
+         "each of the four learns both modes of both tasks", keys(FWDBWD, ("nsr_es", "me_es", "cvt_es", "qd_rl")),
+         _four_learn_both),
+    Rule("Table 2", "all the other algorithms ... can achieve better performance than Vanilla ES in the multi-modal "
+         "environments (§4.2)", "each other algorithm's mean is above Vanilla ES's in at least three of the four test "
+         "rows (the paper's own Table 2 has NSR-ES below it on AntFwd)", keys(FWDBWD, TABLE_2_ALGOS),
+         _all_above_vanilla),
+    Rule("Figure 3", "EDO-CS can always achieve the best final performance",
+         "EDO-CS's mean final best reward is the highest of the six on each of the four tasks",
+         keys(STANDARD, FIGURE_3_ALGOS), _edocs_best_final),
+    Rule("Figure 3", "Vanilla ES and NSR-ES can sometimes converge faster at the early stage ... e.g. Humanoid, "
+         "their final performance is limited", "on Humanoid, Vanilla ES's or NSR-ES's mean best reward at 20 % of "
+         "the run is above EDO-CS's, and at the end below it", keys("humanoid", ("edocs", "vanilla_es", "nsr_es")),
+         _humanoid_early_then_limited),
+    Rule("Figure 3", "the performance of DvD-ES and QD-RL is dominated by that of EDO-CS",
+         "on every task EDO-CS's mean best reward is at or above DvD-ES's and QD-RL's at each of 20 equal shares of "
+         "the run", keys(STANDARD, ("edocs", "dvd_es", "qd_rl")), _dominated),
+)
+
+
+def verdicts(records: dict[str, dict[str, Any]]) -> list[tuple[Rule, str, str]]:
+    """(rule, verdict, reading) for every rule of :data:`RULES`."""
+    return [(rule, *verdict(rule, records)) for rule in RULES]
+
+
+def verdict_table(records: dict[str, dict[str, Any]]) -> str:
+    """Every rule's verdict as a Markdown table, for ``summary.md``."""
+    lines = ["| figure | the paper says | the rule | least budget | verdict | what it read |",
+             "|---|---|---|---|---|---|"]
+    for rule, said, reading in verdicts(records):
+        lines.append(f"| {rule.figure} | {rule.claim} | {rule.rule} | {rule.least_fraction:.0%} | {said} | {reading} |")
+    return "\n".join(lines)
+
+
+__all__ = ["RULES", "verdict_table", "verdicts"]
