@@ -375,6 +375,12 @@ def status(root: Path = ROOT, only: tuple[str, ...] = (), plan: tuple[Entry, ...
               f"{CALL_S:.0f} s calls that each spend {START_S:.0f} s before their first chunk)."]
     if len(by_figure) > 1:
         lines.append("By table or figure: " + ", ".join(f"{f} {s / 3600:.1f} h" for f, s in by_figure.items()) + ".")
+    from experiments.paper_claims import judgeable_at_plan
+
+    judgeable = judgeable_at_plan({entry.key: entry.fraction for entry in plan})
+    if judgeable:
+        lines.append("Claims the planned budgets can judge (REPRODUCTION.md's least budgets): " + ", ".join(
+            f"{figure} {judged} of {total}" for figure, (judged, total) in judgeable.items()) + ".")
     lines += [f"Rates: {line}." for line in sorted(used)]
     lines += [f"[{i}] {note}." for note, i in notes.items()]
     return "\n".join(lines)

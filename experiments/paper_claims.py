@@ -267,4 +267,16 @@ def verdict_table(records: dict[str, dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["RULES", "verdict_table", "verdicts"]
+def judgeable_at_plan(fractions: dict[str, float]) -> dict[str, tuple[int, int]]:
+    """Per table or figure, (rules whose every run is planned at or past the rule's least budget,
+    rules), given each run's planned share of the paper's budget (``env/label`` -> fraction); a
+    run the plan lacks counts as short."""
+    out: dict[str, tuple[int, int]] = {}
+    for rule in RULES:
+        ok = all(fractions.get(key, 0.0) >= rule.least_fraction - 1e-9 for key in rule.runs)
+        judged, total = out.get(rule.figure, (0, 0))
+        out[rule.figure] = (judged + ok, total + 1)
+    return out
+
+
+__all__ = ["RULES", "judgeable_at_plan", "verdict_table", "verdicts"]

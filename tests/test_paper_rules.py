@@ -253,3 +253,14 @@ def test_at_share_is_the_first_iteration_that_spent_the_share():
 def test_the_verdict_table_names_every_rule():
     table = paper_claims.verdict_table({})
     assert table.count("\n| ") == len(paper_claims.RULES) and table.count("| owed |") == len(paper_claims.RULES)
+
+
+def test_the_plan_says_which_claims_its_budgets_can_judge():
+    from experiments.paper import PLAN
+
+    judgeable = paper_claims.judgeable_at_plan({entry.key: entry.fraction for entry in PLAN})
+    # AntWall runs the paper's whole budget, the 1000-step tasks 20 % of it, under their 50 %.
+    assert judgeable == {"Figure 2": (4, 4), "Figure 4": (2, 2), "Table 2": (0, 5), "Figure 3": (0, 3)}
+    at_half = {entry.key: max(entry.fraction, 0.5) for entry in PLAN}
+    assert paper_claims.judgeable_at_plan(at_half)["Table 2"] == (5, 5)
+    assert paper_claims.judgeable_at_plan({})["Figure 2"] == (0, 4)
