@@ -381,3 +381,13 @@ def test_ctrl_c_twice_while_compiling_stops_the_command_line_at_once_in_one_line
     line = assert_one_clean_stop(*ctrl_c_twice(argv, environment, tmp_path, after_s=12))
     assert "nothing was saved" in line
     assert list(tmp_path.iterdir()) == []
+
+
+def test_resume_with_nothing_to_resume_is_refused_before_anything_is_built_or_made(tmp_path):
+    from edocs_jax import train
+    from edocs_jax.checkpoint import CheckpointError
+
+    folder = tmp_path / "missing" / "checkpoints"
+    with pytest.raises(CheckpointError, match=f"No checkpoint to resume from in {folder}"):
+        train(Config(checkpoint_dir=str(folder), quiet=True), resume=True)
+    assert not (tmp_path / "missing").exists()
