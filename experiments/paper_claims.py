@@ -1,4 +1,6 @@
-"""The paper's claims as :class:`~experiments.paper_rules.Rule` values, in REPRODUCTION.md's order.
+"""The paper's claims as :class:`~experiments.paper_rules.Rule` values, in REPRODUCTION.md's order:
+Figure 2, Figure 4, Table 2 (and §4.2's claim against Vanilla ES), Figure 3, then Appendix A.2's
+Tables 5, 6, 8 and 9 and Figures 5-7 (Table 7 is a benchmark of one selection, not a run).
 
 Each rule's text is the one REPRODUCTION.md shows; :func:`verdicts` gives every rule's verdict
 on a set of records (``experiments/paper_report.py`` writes them into ``summary.md``).
@@ -204,6 +206,105 @@ def _dominated(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
         f"{k} {n}/20" for k, n in counts.items())
 
 
+# -- Appendix A.2 ---------------------------------------------------------------------------
+
+APPENDIX_ROWS = (("antwall", "best_reward"), *((env, f"archive_max_{d}") for env, d in TEST_ROWS))
+"""Tables 5 and 6's five columns, and Figures 5-7's five rows: AntWall's best reward, then the
+four test tasks' best archived returns."""
+TABLE_8_ROWS = (("halfcheetah_fwdbwd", "archive_max_fwd"), ("halfcheetah_fwdbwd", "archive_max_bwd"),
+                ("walker2d", "best_reward"), ("hopper", "best_reward"))
+TABLE_9_ROWS = (("antwall", "best_reward"), ("halfcheetah_fwdbwd", "fwd+bwd"), ("walker2d", "best_reward"),
+                ("hopper", "best_reward"))
+"""Table 9's rows; its HalfCheetahFwdBwd row is read as the sum of the two test tasks' best
+(REPRODUCTION.md, "Settings that differ from the paper")."""
+
+
+def final_values(record: dict[str, Any], name: str) -> np.ndarray:
+    """Per seed, the final value of ``name``; ``fwd+bwd``: the two test tasks' best summed."""
+    if name == "fwd+bwd":
+        return final_values(record, "archive_max_fwd") + final_values(record, "archive_max_bwd")
+    return metric(record, name)[:, -1]
+
+
+def label(env: str, field: str, value: Any, extra: str = "") -> str:
+    """The run label of EDO-CS with ``field`` = ``value`` on ``env`` (its own value: the ``edocs`` run)."""
+    from experiments.paper import settings
+
+    return "edocs" if settings(env)[field] == value else f"edocs_{field}{value}{extra}"
+
+
+def grid_keys(rows: tuple[tuple[str, str], ...], field: str, values: tuple, extra: str = "") -> tuple[str, ...]:
+    return tuple(dict.fromkeys(f"{env}/{label(env, field, v, extra)}" for env, _ in rows for v in values))
+
+
+def grid_means(r: dict[str, dict[str, Any]], rows: tuple[tuple[str, str], ...], field: str, values: tuple,
+               extra: str = "") -> list[dict[Any, np.ndarray]]:
+    """Per row, each value's per-seed final values."""
+    return [{v: final_values(r[f"{env}/{label(env, field, v, extra)}"], name) for v in values} for env, name in rows]
+
+
+def _within_spread(a: np.ndarray, b: np.ndarray) -> bool:
+    """``a``'s mean lies within the larger seed std of the two runs of ``b``'s mean."""
+    return abs(mean(a) - mean(b)) <= max(np.std(a), np.std(b))
+
+
+def _bandit_at_least_fixed(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    rows = grid_means(r, APPENDIX_ROWS, "fixed_lambda", (None, 0.0, 0.5))
+    ok = [mean(row[None]) >= max(mean(row[0.0]), mean(row[0.5])) for row in rows]
+    return all(ok), f"the bandit at least both fixed λ in {sum(ok)} of {len(ok)} columns"
+
+
+def _edocs_beats_dos(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    wins = sum(mean(final_values(r[f"{env}/edocs"], name)) > max(
+        mean(final_values(r[f"{env}/{algo}"], name)) for algo in ("edo_dos_pair", "edo_dos_det"))
+        for env, name in APPENDIX_ROWS)
+    return wins >= 3, f"EDO-CS the highest of the three in {wins} of {len(APPENDIX_ROWS)} columns"
+
+
+def _clusterings(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    rows = grid_means(r, APPENDIX_ROWS, "clustering", ("kmeans", "ward", "spectral", "birch"))
+    similar = {c: sum(_within_spread(row[c], row["kmeans"]) for row in rows) for c in ("ward", "spectral")}
+    birch_below = sum(mean(row["birch"]) < mean(row["kmeans"]) for row in rows)
+    held = all(n >= 3 for n in similar.values()) and birch_below >= 3
+    return held, (f"within K-means's spread: Ward {similar['ward']}/5, spectral {similar['spectral']}/5; BIRCH below "
+                  f"K-means {birch_below}/5")
+
+
+def _t_prime(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    rows = grid_means(r, TABLE_8_ROWS, "generations_per_iteration", (1, 5, 10, 15, 20))
+    steady = [min(mean(row[t]) for t in (5, 10, 15, 20)) > 0 and
+              max(mean(row[t]) for t in (5, 10, 15, 20)) < 2 * min(mean(row[t]) for t in (5, 10, 15, 20))
+              for row in rows]
+    one_lowest = sum(mean(row[1]) == min(mean(v) for v in row.values()) for row in rows)
+    return all(steady) and one_lowest >= 3, (f"T' of 5-20 within a factor of 2 in {sum(steady)} of 4 rows; T' = 1 "
+                                             f"the lowest in {one_lowest}")
+
+
+def _k_five(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    rows = grid_means(r, TABLE_9_ROWS, "num_selected", (3, 5, 7, 9))
+    ok = 0
+    for row in rows:
+        best = max(row, key=lambda k: mean(row[k]))
+        ok += best == 5 or _within_spread(row[5], row[best])
+    return ok >= 3, f"K = 5 the highest or within the spread of it in {ok} of 4 rows"
+
+
+def _k_grows_per_slot(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    rows = grid_means(r, APPENDIX_ROWS, "num_selected", (3, 5, 7, 9), "_budget_perslot")
+    grows = sum(all(mean(row[a]) < mean(row[b]) for a, b in ((3, 5), (5, 7), (7, 9))) for row in rows)
+    return grows >= 3, f"the final mean grows with K in {grows} of {len(rows)} rows"
+
+
+def _archive_size(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
+    rows = grid_means(r, APPENDIX_ROWS, "archive_size", (20, 50, 100, 200))
+    middle = sum(max(row, key=lambda k: mean(row[k])) in (50, 100) for row in rows)
+    return middle >= 3, f"the highest final mean at l = 50 or 100 in {middle} of {len(rows)} rows"
+
+
+def _appendix_keys(field: str, values: tuple, rows=APPENDIX_ROWS, extra: str = "") -> tuple[str, ...]:
+    return grid_keys(rows, field, values, extra)
+
+
 RULES: tuple[Rule, ...] = (
     Rule("Figure 2", "both Vanilla ES and DvD-ES fail to get past the wall",
          "Vanilla ES and DvD-ES each fail (best policy past the wall at the end in at most one seed)",
@@ -250,6 +351,30 @@ RULES: tuple[Rule, ...] = (
     Rule("Figure 3", "the performance of DvD-ES and QD-RL is dominated by that of EDO-CS",
          "on every task EDO-CS's mean best reward is at or above DvD-ES's and QD-RL's at each of 20 equal shares of "
          "the run", keys(STANDARD, ("edocs", "dvd_es", "qd_rl")), _dominated),
+    Rule("Table 5", "the adaptive setting of λ always leads to the best performance",
+         "the bandit's mean is at least both fixed λ's in each of the five columns",
+         _appendix_keys("fixed_lambda", (None, 0.0, 0.5)), _bandit_at_least_fixed),
+    Rule("Table 6", "the EDO-CS algorithm performs better in most cases",
+         "EDO-CS's mean is the highest of the three in at least three of the five columns",
+         keys(("antwall", *FWDBWD), ("edocs", "edo_dos_pair", "edo_dos_det")), _edocs_beats_dos),
+    Rule("Figure 5", "these clustering algorithms except BIRCH can lead to the similar performance of EDO-CS",
+         "Ward's and spectral's means lie within the larger seed std of the two runs of K-means's mean in at least "
+         "three of the five rows, and BIRCH's mean is below K-means's in at least three",
+         _appendix_keys("clustering", ("kmeans", "ward", "spectral", "birch")), _clusterings),
+    Rule("Table 8", "the performance of EDO-CS is not very sensitive to T′, and T′ = 1 fails",
+         "in each of the four rows the best and the worst mean of T′ ∈ {5, 10, 15, 20} differ by less than a factor "
+         "of 2 (all positive); T′ = 1's mean is the lowest of the five in at least three rows",
+         _appendix_keys("generations_per_iteration", (1, 5, 10, 15, 20), TABLE_8_ROWS), _t_prime),
+    Rule("Table 9", "the default population size of K = 5 is appropriate in most environments",
+         "K = 5's mean is the highest of the four, or within the larger seed std of the two of the highest, in at "
+         "least three of the four rows (HalfCheetahFwdBwd: the two test tasks' best summed)",
+         _appendix_keys("num_selected", (3, 5, 7, 9), TABLE_9_ROWS), _k_five),
+    Rule("Figure 6", "a larger population size ... results in a better performance",
+         "the final mean grows with K (3, 5, 7, 9) in at least three of the five rows",
+         _appendix_keys("num_selected", (3, 5, 7, 9), extra="_budget_perslot"), _k_grows_per_slot),
+    Rule("Figure 7", "if the archive size l is too small, some useful information may be lost; if too large, lots "
+         "of low-quality policies", "the highest final mean is at l = 50 or l = 100 in at least three of the five "
+         "rows", _appendix_keys("archive_size", (20, 50, 100, 200)), _archive_size),
 )
 
 
@@ -273,7 +398,7 @@ def judgeable_at_plan(fractions: dict[str, float]) -> dict[str, tuple[int, int]]
     run the plan lacks counts as short."""
     out: dict[str, tuple[int, int]] = {}
     for rule in RULES:
-        ok = all(fractions.get(key, 0.0) >= rule.least_fraction - 1e-9 for key in rule.runs)
+        ok = all(fractions.get(key, 0.0) >= rule.least(key) - 1e-9 for key in rule.runs)
         judged, total = out.get(rule.figure, (0, 0))
         out[rule.figure] = (judged + ok, total + 1)
     return out

@@ -74,9 +74,15 @@ class Rule:
     runs: tuple[str, ...]
     judge: Callable[[dict[str, dict[str, Any]]], tuple[bool, str]]
 
+    @staticmethod
+    def least(key: str) -> float:
+        """The least share of the paper's budget at which the run ``key`` can be judged (its task's)."""
+        return LEAST_BUDGETS[KIND[key.split("/")[0]]][0]
+
     @property
     def least_fraction(self) -> float:
-        return max(LEAST_BUDGETS[KIND[key.split("/")[0]]][0] for key in self.runs)
+        """The largest least budget of the runs the rule reads."""
+        return max(self.least(key) for key in self.runs)
 
 
 class NotRecorded(Exception):
@@ -88,10 +94,11 @@ def verdict(rule: Rule, records: dict[str, dict[str, Any]]) -> tuple[str, str]:
     missing = [key for key in rule.runs if key not in records]
     if missing:
         return OWED, f"owed: {', '.join(missing)}"
-    short = [key for key in rule.runs if records[key]["budget"]["fraction"] < rule.least_fraction - 1e-9]
+    short = [key for key in rule.runs if records[key]["budget"]["fraction"] < rule.least(key) - 1e-9]
     if short:
-        spent = ", ".join(f"{key} {records[key]['budget']['fraction']:.0%}" for key in short)
-        return NOT_JUDGED, f"needs {rule.least_fraction:.0%} of the paper's budget; ran {spent}"
+        spent = ", ".join(f"{key} ran {records[key]['budget']['fraction']:.0%} of the paper's budget, needs "
+                          f"{rule.least(key):.0%}" for key in short)
+        return NOT_JUDGED, spent
     try:
         held, reading = rule.judge({key: records[key] for key in rule.runs})
     except NotRecorded as error:

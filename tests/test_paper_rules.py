@@ -162,6 +162,59 @@ CASES = [
 ]
 
 
+# -- Appendix A.2 ---------------------------------------------------------------------------
+
+
+def grid_records(rows, field: str, values: tuple, value, extra: str = "") -> dict:
+    """A record per row task and value of ``field``, every metric ``value(v)`` at the end."""
+    out = {}
+    for env, _ in rows:
+        for v in values:
+            key = f"{env}/{paper_claims.label(env, field, v, extra)}"
+            fraction = paper_rules.Rule.least(key)
+            x = value(v)
+            out[key] = record(key, fraction, best_reward=x, archive_max_fwd=x, archive_max_bwd=x)
+    return out
+
+
+def algo_records(algos: tuple[str, ...], value) -> dict:
+    out = {}
+    for env, _ in paper_claims.APPENDIX_ROWS:
+        for algo in algos:
+            key = f"{env}/{algo}"
+            x = value(algo)
+            out[key] = record(key, paper_rules.Rule.least(key), best_reward=x, archive_max_fwd=x, archive_max_bwd=x)
+    return out
+
+
+ROWS, T8, T9 = paper_claims.APPENDIX_ROWS, paper_claims.TABLE_8_ROWS, paper_claims.TABLE_9_ROWS
+APPENDIX_CASES = [
+    ("Table 5", "the adaptive",
+     grid_records(ROWS, "fixed_lambda", (None, 0.0, 0.5), lambda v: 100 if v is None else 50),
+     grid_records(ROWS, "fixed_lambda", (None, 0.0, 0.5), lambda v: 150 if v == 0.5 else 100)),
+    ("Table 6", "the EDO-CS",
+     algo_records(("edocs", "edo_dos_pair", "edo_dos_det"), lambda a: 100 if a == "edocs" else 50),
+     algo_records(("edocs", "edo_dos_pair", "edo_dos_det"), lambda a: 150 if a == "edo_dos_det" else 100)),
+    ("Figure 5", "these clustering", grid_records(ROWS, "clustering", ("kmeans", "ward", "spectral", "birch"),
+                                                  lambda c: 50 if c == "birch" else 100),
+     grid_records(ROWS, "clustering", ("kmeans", "ward", "spectral", "birch"), lambda c: 100)),  # BIRCH not below
+    ("Table 8", "the performance of EDO-CS", grid_records(T8, "generations_per_iteration", (1, 5, 10, 15, 20),
+                                                          lambda t: 10 if t == 1 else 100),
+     grid_records(T8, "generations_per_iteration", (1, 5, 10, 15, 20), lambda t: {1: 10, 20: 300}.get(t, 100))),
+    ("Table 9", "the default population",
+     grid_records(T9, "num_selected", (3, 5, 7, 9), lambda k: 100 if k == 5 else 50),
+     grid_records(T9, "num_selected", (3, 5, 7, 9), lambda k: 200 if k == 3 else 100)),
+    ("Figure 6", "a larger population", grid_records(ROWS, "num_selected", (3, 5, 7, 9), lambda k: 50 * k,
+                                                     "_budget_perslot"),
+     grid_records(ROWS, "num_selected", (3, 5, 7, 9), lambda k: 50 * min(k, 7), "_budget_perslot")),
+    ("Figure 7", "if the archive size", grid_records(ROWS, "archive_size", (20, 50, 100, 200),
+                                                    lambda n: {20: 50, 50: 100, 100: 120, 200: 60}[n]),
+     grid_records(ROWS, "archive_size", (20, 50, 100, 200), lambda n: n)),  # the largest archive the best
+]
+
+
+CASES += APPENDIX_CASES
+
 MODE_RULES = ("Vanilla ES which", "DvD-ES can learn", "NSR-ES, ME-ES")  # read the archive's behaviours
 
 
@@ -173,9 +226,10 @@ def test_each_rule_holds_fails_and_says_why_it_cannot_judge(figure, starts, hold
     # Below the least budget: neither.
     short = copy.deepcopy(holding)
     key = the_rule.runs[0]
-    short[key]["budget"]["fraction"] = the_rule.least_fraction / 2
+    short[key]["budget"]["fraction"] = the_rule.least(key) / 2
     said, why = paper_rules.verdict(the_rule, short)
-    assert said == NOT_JUDGED and f"needs {the_rule.least_fraction:.0%} of the paper's budget" in why
+    assert said == NOT_JUDGED
+    assert why == f"{key} ran {the_rule.least(key) / 2:.0%} of the paper's budget, needs {the_rule.least(key):.0%}"
     # A run not finished: owed.
     assert paper_rules.verdict(the_rule, {k: v for k, v in holding.items() if k != key})[0] == OWED
     # A record without a metric the rule reads: not recorded.
@@ -260,7 +314,27 @@ def test_the_plan_says_which_claims_its_budgets_can_judge():
 
     judgeable = paper_claims.judgeable_at_plan({entry.key: entry.fraction for entry in PLAN})
     # AntWall runs the paper's whole budget, the 1000-step tasks 20 % of it, under their 50 %.
-    assert judgeable == {"Figure 2": (4, 4), "Figure 4": (2, 2), "Table 2": (0, 5), "Figure 3": (0, 3)}
+    # Appendix A.2's rules read AntWall and the 1000-step tasks together: none is judged.
+    assert judgeable == {"Figure 2": (4, 4), "Figure 4": (2, 2), "Table 2": (0, 5), "Figure 3": (0, 3),
+                         **{f: (0, 1) for f in ("Table 5", "Table 6", "Figure 5", "Table 8", "Table 9", "Figure 6",
+                                                "Figure 7")}}
     at_half = {entry.key: max(entry.fraction, 0.5) for entry in PLAN}
     assert paper_claims.judgeable_at_plan(at_half)["Table 2"] == (5, 5)
+    assert paper_claims.judgeable_at_plan(at_half)["Table 5"] == (1, 1)
     assert paper_claims.judgeable_at_plan({})["Figure 2"] == (0, 4)
+
+
+@pytest.mark.parametrize("figure,starts,holding,failing", APPENDIX_CASES, ids=[c[0] for c in APPENDIX_CASES])
+def test_each_appendix_rule_reads_its_own_runs(figure, starts, holding, failing):
+    the_rule = rule(figure, starts)
+    assert set(the_rule.runs) == set(holding)  # every run it reads, and only those
+    assert judged(figure, starts, holding) == HOLDS and judged(figure, starts, failing) == FAILS
+
+
+def test_within_spread_and_table_9s_sum():
+    from experiments.paper_claims import _within_spread, final_values
+
+    assert _within_spread(np.array([1.0, 3.0]), np.array([2.5, 2.5]))  # |2 - 2.5| <= std 1
+    assert not _within_spread(np.array([1.0, 1.0]), np.array([2.5, 2.5]))
+    r = record("halfcheetah_fwdbwd/edocs", archive_max_fwd=4284.0, archive_max_bwd=6548.0)
+    assert final_values(r, "fwd+bwd").tolist() == [10832.0] * SEEDS  # the paper's Fwd + Bwd
