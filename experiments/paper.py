@@ -719,6 +719,22 @@ def device_name() -> str:
     return f"{device.platform}: {device.device_kind}"
 
 
+def population_of(result: Any, algo: str) -> dict[str, Any] | None:
+    """What an algorithm with a population of its own (Vanilla ES, NSR-ES, DvD-ES, ...) holds at
+    the end, beside its archive: each agent's last evaluated reward and behaviour, (seeds, agents,
+    ...); None for an algorithm without one. A Vanilla ES run hosted by NSR-ES's program is that
+    program's agent 0 (``Algorithm.hosts``)."""
+    from edocs_jax.selection.common import Population
+
+    algo_state = result.state.algo
+    population = algo_state if isinstance(algo_state, Population) else getattr(algo_state, "population", None)
+    if not isinstance(population, Population):
+        return None
+    agents = 1 if algo == "vanilla_es" else population.rewards.shape[1]
+    return {"rewards": rounded(np.asarray(population.rewards)[:, :agents]),
+            "descriptors": rounded(np.asarray(population.descriptors)[:, :agents])}
+
+
 def best_policies(result: Any) -> list[dict[str, Any]]:
     """Each seed's best archived policy: parameters and observation statistics (float32, base64)."""
     out = []
@@ -783,6 +799,7 @@ def record(entry: Entry, config: Config, result: Any, known: dict[str, Any], sna
             "extra_names": [m.name for m in spec.eval_metrics],
         },
         "best_policies": best_policies(result),
+        "population": population_of(result, entry.algo),
         "snapshots": snapshots,
     }
 

@@ -28,6 +28,7 @@ from experiments.paper_rules import (  # noqa: E402
     mean,
     metric,
     modes_learned,
+    population_modes,
     rank_test,
     verdict,
 )
@@ -149,14 +150,23 @@ def _shown(modes: dict[str, set[str]]) -> str:
     return "; ".join(f"{env}: {', '.join(sorted(m)) or 'none'}" for env, m in modes.items())
 
 
+def _own(r: dict[str, dict[str, Any]], algo: str) -> str:
+    """Beside the archive's modes, the modes of the algorithm's own population (not read by the rule)."""
+    modes = {env: population_modes(r[f"{env}/{algo}"]) for env in FWDBWD}
+    if any(m is None for m in modes.values()):
+        return "; its population: not recorded"
+    return "; its population: " + _shown(modes)
+
+
 def _vanilla_one_mode(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
     modes = _modes(r, "vanilla_es")
-    return all(len(m) == 1 for m in modes.values()), "modes learned: " + _shown(modes)
+    return all(len(m) == 1 for m in modes.values()), "archive: " + _shown(modes) + _own(r, "vanilla_es")
 
 
 def _dvd_modes(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:
     modes = _modes(r, "dvd_es")
-    return len(modes["ant_fwdbwd"]) == 2 and len(modes["halfcheetah_fwdbwd"]) == 1, "modes learned: " + _shown(modes)
+    held = len(modes["ant_fwdbwd"]) == 2 and len(modes["halfcheetah_fwdbwd"]) == 1
+    return held, "archive: " + _shown(modes) + _own(r, "dvd_es")
 
 
 def _four_learn_both(r: dict[str, dict[str, Any]]) -> tuple[bool, str]:

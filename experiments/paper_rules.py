@@ -148,6 +148,18 @@ def modes_learned(record: dict[str, Any], distance: float = MODE_DISTANCE_M) -> 
     return {mode for mode, passed in seeds.items() if passed.sum() >= SEED_MAJORITY}
 
 
+def population_modes(record: dict[str, Any], distance: float = MODE_DISTANCE_M) -> set[str] | None:
+    """:func:`modes_learned` over what the algorithm itself holds at the end (its population's
+    behaviours, ``record["population"]``) rather than its archive; None where the record has no
+    population (an algorithm without one, or an older record)."""
+    population = record.get("population")
+    if not population:
+        return None
+    x = np.asarray(population["descriptors"], np.float64)[..., 0]  # (seeds, agents)
+    seeds = {"fwd": (x >= distance).any(axis=1), "bwd": (x <= -distance).any(axis=1)}
+    return {mode for mode, passed in seeds.items() if passed.sum() >= SEED_MAJORITY}
+
+
 def centre_gaps(descriptors: np.ndarray, valid: np.ndarray, labels: np.ndarray) -> np.ndarray:
     """The distances between every two centres of one archive's clusters (each its valid
     policies' mean behaviour per label)."""
@@ -215,6 +227,7 @@ __all__ = [
     "generations_to_goal",
     "labelled_spreads",
     "modes_learned",
+    "population_modes",
     "rank_test",
     "verdict",
 ]

@@ -338,3 +338,20 @@ def test_within_spread_and_table_9s_sum():
     assert not _within_spread(np.array([1.0, 1.0]), np.array([2.5, 2.5]))
     r = record("halfcheetah_fwdbwd/edocs", archive_max_fwd=4284.0, archive_max_bwd=6548.0)
     assert final_values(r, "fwd+bwd").tolist() == [10832.0] * SEEDS  # the paper's Fwd + Bwd
+
+
+def test_vanilla_es_and_dvd_es_report_their_own_population_beside_the_archive():
+    records = table2_records()
+    for env in paper_claims.FWDBWD:
+        d = np.zeros((SEEDS, 1, 2))
+        d[:, 0, 0] = 30.0 if env == "ant_fwdbwd" else -30.0
+        records[f"{env}/vanilla_es"]["population"] = {"descriptors": d.tolist(),
+                                                      "rewards": np.zeros((SEEDS, 1)).tolist()}
+    said, reading = judged("Table 2", "Vanilla ES which", records), rule("Table 2", "Vanilla ES which")
+    _, text = paper_rules.verdict(reading, records)
+    assert said == HOLDS
+    assert text == ("archive: halfcheetah_fwdbwd: bwd; ant_fwdbwd: fwd; its population: halfcheetah_fwdbwd: bwd; "
+                    "ant_fwdbwd: fwd")
+    _, dvd = paper_rules.verdict(rule("Table 2", "DvD-ES can learn"), records)
+    assert dvd.endswith("; its population: not recorded")
+    assert paper_rules.population_modes({"population": None}) is None

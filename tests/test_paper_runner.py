@@ -95,6 +95,15 @@ def test_a_record_holds_the_budget_archive_and_best_policies(tmp_path):
     assert edocs["archive"]["extra_names"] == names
     assert np.asarray(edocs["archive"]["extras"]).shape == (2, 6, len(names))
     assert vanilla["snapshots"] is None and len(edocs["snapshots"]) == 6  # one a chunk of one iteration
+    # Vanilla ES's own one policy, beside its archive; EDO-CS has no population.
+    assert edocs["population"] is None
+    assert np.asarray(vanilla["population"]["descriptors"]).shape == (2, 1, 2)
+    assert np.asarray(vanilla["population"]["rewards"]).shape == (2, 1)
+    vanilla_valid = np.asarray(vanilla["archive"]["valid"], bool)
+    for seed_index, reward in enumerate(np.asarray(vanilla["population"]["rewards"], float)[:, 0]):
+        # its policy was evaluated and offered to the archive; the archive's best is at least as good
+        assert reward <= np.asarray(vanilla["archive"]["rewards"], float)[seed_index][vanilla_valid[seed_index]].max() \
+            + 1e-6
 
 
 def test_the_antwall_table_counts_seeds_past_the_wall_and_names_what_is_owed():
