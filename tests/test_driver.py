@@ -250,12 +250,26 @@ def interrupt_while_compiling(monkeypatch, how):
     monkeypatch.setattr(driver, "start_run", start_run)
 
 
+def wait_for_left_work(timeout_s: float = 30.0) -> None:
+    """Waits until no run's work is left on a thread of its own (a run stopped mid-compile
+    leaves its thread to finish), so that it cannot overlap the next test: once, with such a
+    thread still running, the main thread's ``ast.parse`` (tyro reading the options' help)
+    failed with CPython's "AST constructor recursion depth mismatch"."""
+    from edocs_jax import stopping
+
+    deadline = time.monotonic() + timeout_s
+    while stopping.working() and time.monotonic() < deadline:
+        time.sleep(0.05)
+
+
 @pytest.mark.parametrize("how,code", [("ctrl_c", 130), ("sigterm", 143)])
 def test_a_run_stopped_before_its_first_checkpoint_leaves_nothing(tmp_path, monkeypatch, capsys, how, code):
     handler = signal.getsignal(signal.SIGTERM)
+    wait_for_left_work()
     interrupt_while_compiling(monkeypatch, how)
     with pytest.raises(SystemExit) as stop:
         cli.main(["--results-dir", str(tmp_path), *FLAGS])
+    wait_for_left_work()
     assert stop.value.code == code
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "nothing was saved" in err
