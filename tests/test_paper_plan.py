@@ -138,8 +138,8 @@ def test_status_reads_the_committed_partial_run_and_writes_nothing(tmp_path):
     before = tree()
     text = paper.status(tmp_path)
     assert tree() == before  # nothing unpacked, nothing written
-    row = next(line for line in text.splitlines() if line.startswith("| antwall/edocs |"))
-    assert "| partial | 38 / 60 | 14.0 | 3000 gen. (100%) |" in row and "best reward" in row
+    row = next(line for line in text.splitlines() if line.startswith("| antwall/qd_rl |"))
+    assert "| partial | 20 / 60 | 5.9 | 3000 gen. (100%) |" in row and "best reward" in row
     assert "NVIDIA H100 80GB HBM3, 2026-12-15 (experiments/bench_warp_h100.json)" in text
     assert f"for these {len(paper.PLAN)} runs" in text
 
