@@ -7,11 +7,20 @@ import time
 from pathlib import Path
 
 
-def ctrl_c_twice(argv: list[str], env: dict[str, str], cwd: Path, after_s: float) -> tuple[int, str, float]:
-    """Starts ``argv``, sends it SIGINT ``after_s`` seconds in and again 0.3 s later; returns its
-    exit status, its stderr and the seconds from the first SIGINT to its exit."""
+def ctrl_c_twice(argv: list[str], env: dict[str, str], cwd: Path, after_s: float,
+                 after_line: str | None = None) -> tuple[int, str, float]:
+    """Starts ``argv``, sends it SIGINT ``after_s`` seconds in (with ``after_line``: that many
+    seconds after it first printed a line starting so, on a machine of any speed) and again 0.3 s
+    later; returns its exit status, its stderr and the seconds from the first SIGINT to its exit."""
+    env = {**env, "PYTHONUNBUFFERED": "1"} if after_line is not None else env
     child = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=cwd)
     try:
+        if after_line is not None:
+            deadline = time.monotonic() + 300
+            while time.monotonic() < deadline:
+                line = child.stdout.readline()
+                if not line or line.startswith(after_line):
+                    break
         time.sleep(after_s)
         assert child.poll() is None, "ended before the Ctrl-C"
         child.send_signal(signal.SIGINT)

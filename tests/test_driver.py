@@ -392,7 +392,8 @@ def test_ctrl_c_twice_while_compiling_stops_the_command_line_at_once_in_one_line
 
     argv = [sys.executable, "-m", "edocs_jax", "--env", "antwall", "--results-dir", str(tmp_path), "--compare", "none"]
     environment = {**os.environ, "PYTHONPATH": str(ROOT), "JAX_PLATFORMS": "cpu"}
-    line = assert_one_clean_stop(*ctrl_c_twice(argv, environment, tmp_path, after_s=12))
+    # Three seconds after the budget line, printed just before the run builds and compiles.
+    line = assert_one_clean_stop(*ctrl_c_twice(argv, environment, tmp_path, after_s=3, after_line="EDO-CS on antwall"))
     assert "nothing was saved" in line
     assert list(tmp_path.iterdir()) == []
 
