@@ -185,7 +185,12 @@ DEFAULT_CHECKPOINT_EVERY = Config.__dataclass_fields__["checkpoint_every"].defau
 def default_checkpoint_every(log_every: int) -> int:
     """``--checkpoint-every`` when it is not given: Config's default, rounded up to a multiple of
     ``log_every`` (checkpoints fall on chunk ends), so that ``--log-every`` alone is never an error."""
-    return -(-DEFAULT_CHECKPOINT_EVERY // log_every) * log_every
+    return round_up(DEFAULT_CHECKPOINT_EVERY, log_every)
+
+
+def round_up(count: int, step: int) -> int:
+    """The first multiple of ``step`` from ``count`` on."""
+    return -(-count // step) * step
 
 
 def cli_config_type(defaults: Config) -> type:
@@ -216,7 +221,7 @@ def cli_config_type(defaults: Config) -> type:
         every, log_every = values["checkpoint_every"], values["log_every"]
         ints = isinstance(every, int) and isinstance(log_every, int)
         if ints and every >= 1 and log_every >= 1 and every % log_every:
-            lower, upper = every // log_every * log_every, -(-every // log_every) * log_every
+            lower, upper = every // log_every * log_every, round_up(every, log_every)
             nearest = f"{lower} or {upper}" if lower else str(upper)
             raise UsageError(
                 f"--checkpoint-every {every} is invalid: must be a multiple of --log-every ({log_every}), since "

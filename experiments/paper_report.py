@@ -45,7 +45,7 @@ from experiments.paper import (  # noqa: E402
     status,
 )
 from experiments.paper_claims import verdict_table  # noqa: E402
-from experiments.paper_rules import average_ranks, rank_test  # noqa: E402
+from experiments.paper_rules import at_share, average_ranks, rank_test  # noqa: E402
 
 NOT_RECORDED = "not recorded"
 DIVERSITY = ("coverage", "qd_score")  # QDax's, per iteration, in newer runs' records
@@ -173,10 +173,8 @@ def first_cell(record: dict[str, Any]) -> str:
 
 def at_fraction(record: dict[str, Any], metric: str, fraction: float) -> np.ndarray:
     """Per seed, ``metric`` at the end of the first iteration that has spent ``fraction`` of
-    the run's ES generations (1.0: the final value)."""
-    iterations = record["budget"]["iterations"]
-    index = min(iterations, max(1, int(np.ceil(fraction * iterations - 1e-9)))) - 1
-    return np.asarray([seed[index] for seed in record["metrics"][metric]], np.float64)
+    the run's ES generations (1.0: the final value): the rules' :func:`~experiments.paper_rules.at_share`."""
+    return at_share(record, metric, fraction)
 
 
 def points_at_or_above(a: dict[str, Any], b: dict[str, Any], metric: str = "best_reward", points: int = 20) -> int:
