@@ -147,7 +147,7 @@ def test_status_reads_the_committed_runs_and_writes_nothing(tmp_path):
     assert tree() == before  # nothing unpacked, nothing written
     row = next(line for line in text.splitlines() if line.startswith("| antwall/qd_rl |"))
     assert "| done | 60 / 60 | 18.9 | 3000 gen. (100%) |" in row
-    assert "| missing | 0 / 60 |" in next(line for line in text.splitlines() if line.startswith("| antwall/dvd_es |"))
+    assert "| missing | 0 / 60 |" in next(line for line in text.splitlines() if line.startswith("| antwall/cvt_es |"))
     assert "NVIDIA H100 80GB HBM3, 2026-12-15 (experiments/results/bench_warp_h100.json)" in text
     assert f"for these {len(paper.PLAN)} runs" in text
 

@@ -68,7 +68,7 @@ from experiments.paper.cli import main
 from experiments.paper.packing import PARTIAL, pack, readable_checkpoints, unpack
 from experiments.paper.physics import (
     AGREEMENT_FILE,
-    FLOOR_FILE,
+    FLOOR_FILES,
     PHYSICS,
     WARP_GAP_SE,
     WARP_REL_DIFF_FLOOR,
@@ -128,7 +128,7 @@ from experiments.paper.status import so_far, status
 
 __all__ = [
     "AGREEMENT_FILE", "APPENDIX_TASKS", "ARCHIVE_SIZES", "CALL_S", "CHUNKS_PER_RUN", "CLUSTERINGS", "FIGURE_2",
-    "FLOOR_FILE", "FRACTIONS", "FRACTION_1000_STEPS", "FWDBWD", "IMPLEMENTATIONS", "K_VALUES", "ONE_PARENT",
+    "FLOOR_FILES", "FRACTIONS", "FRACTION_1000_STEPS", "FWDBWD", "IMPLEMENTATIONS", "K_VALUES", "ONE_PARENT",
     "PARTIAL", "PHYSICS", "PLAN", "PRICED_FROM", "RATES_FILES", "ROOT", "SAVE_MARGIN_S", "STANDARD", "START_MARGIN_S",
     "START_S", "TABLE_8_TASKS", "TABLE_9_TASKS", "T_PRIMES", "WARP_GAP_SE", "WARP_REL_DIFF_FLOOR", "Entry", "Price",
     "Rate", "ablation", "best_policies", "budget_generations", "call_summary", "checkpoint_dir", "config_of",

@@ -14,9 +14,11 @@ from experiments.paper.rates import Rate, read_rates
 AGREEMENT_FILE = BENCH_RESULTS / "bench_curve_h100.json"
 """MJX-Warp against MJX-JAX on the card that runs the plan: ``bench_warp.py``'s agreement rows
 (64 fixed random policies, 200 steps, each task's own solver settings; one H100, 2026-12-22)."""
-FLOOR_FILE = BENCH_RESULTS / "bench_agreement_cpu.json"
+FLOOR_FILES = (BENCH_RESULTS / "bench_agreement_cpu.json", BENCH_RESULTS / "bench_agreement_h100.json")
 """Each task's floor: MJX-JAX against itself with every policy parameter moved by one part in a
-million (``bench_warp.py --agreement-tasks ... --allow-cpu``; the same policies, on the CPU)."""
+million (``bench_warp.py --agreement-tasks ...``; the same policies). A later file's row of a task
+replaces an earlier one's: the H100's (2026-12-22: walker2d, hopper) over the CPU's (``--allow-cpu``),
+since a floor is a property of the card's arithmetic as much as of the task."""
 WARP_GAP_SE = 2.0  # mean returns this many standard errors apart are told apart by 64 policies
 WARP_REL_DIFF_FLOOR = 1e-3  # a relative return difference below this is float32 rounding on any task
 
@@ -35,12 +37,18 @@ def warp_agrees(row: dict[str, Any], floor: dict[str, Any]) -> tuple[bool, str]:
                     f"limit {limit:.2g}), their means {gap:+.2f} standard errors apart")
 
 
-def measured_physics(agreement_file: Path = AGREEMENT_FILE, floor_file: Path = FLOOR_FILE,
+def task_floors(floor_files: tuple[Path, ...] = FLOOR_FILES) -> dict[str, dict[str, Any]]:
+    """Each task's floor row, the last of ``floor_files`` that has one; rows that are errors skipped."""
+    return {row["task"]: row for file in floor_files
+            for row in (read_json(file) or {}).get("agreement", []) if "task" in row}
+
+
+def measured_physics(agreement_file: Path = AGREEMENT_FILE, floor_files: tuple[Path, ...] = FLOOR_FILES,
                      rates: dict[tuple[str, str], Rate] | None = None) -> dict[str, tuple[str, str]]:
     """The paper tasks that the measurements move to MJX-Warp, each with its reason: Warp agrees
     (:func:`warp_agrees`) and is faster at every batch measured on both implementations."""
     rates = read_rates() if rates is None else rates
-    floors = {row["task"]: row for row in (read_json(floor_file) or {}).get("agreement", []) if "task" in row}
+    floors = task_floors(floor_files)
     chosen = {}
     for row in (read_json(agreement_file) or {}).get("agreement", []):
         task = row.get("task")
@@ -63,7 +71,7 @@ PHYSICS: dict[str, tuple[str, str]] = {
         "8.4-9.0x MJX-JAX's rollout speed over 1000-12000 envs"),
     "hopper": (WARP_BACKEND,
         "MJX-Warp's returns of the same 64 fixed policies differ from MJX-JAX's by 4.5e-05 (mean relative"
-        " difference; the task's floor 9.4e-07, limit 0.001), their means +0.00 standard errors apart, at"
+        " difference; the task's floor 3.7e-06, limit 0.001), their means +0.00 standard errors apart, at"
         " 5.8-6.7x MJX-JAX's rollout speed over 2400-12000 envs"),
 }
 """The paper tasks stepped on MJX-Warp, and why; every other task on MJX-JAX (``Config.backend``
