@@ -51,7 +51,10 @@ class TrainResult:
     the run continued from (None for a run from the start). ``timings``: seconds to build,
     warm up or restore, reach the compiled loop, run the first chunk and the loop, and save;
     ``host_gap_s``: the loop's seconds between a chunk's end and the next chunk's dispatch,
-    when the device waits for the host.
+    when the device waits for the host; ``dispatch_s``: the seconds inside the chunk calls
+    themselves, near 0 where a call returns before its chunk runs (the CPU), but most of the
+    loop where it returns only once the chunk is about done (the H100: MJX's while loops; the
+    host's work after the call, checkpoints and sinks, then does not overlap the device).
     """
 
     archive: Archive

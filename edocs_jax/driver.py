@@ -172,7 +172,7 @@ def run_loop(
         bar = None if config.quiet or not writer else ProgressBar(total, done)
         start = time.perf_counter()
         stop = False
-        host_gap = 0.0
+        host_gap = dispatch = 0.0
         in_flight = chunk(state) if done < total else None
         while in_flight is not None:
             state, metrics = in_flight
@@ -195,8 +195,10 @@ def run_loop(
             # the sinks, the bar), which then runs while the device computes; the state
             # it saves is a copy, since the next chunk takes the state's buffers.
             saved_state = _keep(state) if saving else None
+            called = time.perf_counter()
+            host_gap += called - ready
             in_flight = chunk(state) if done < total and not stop else None
-            host_gap += time.perf_counter() - ready
+            dispatch += time.perf_counter() - called
             if saving:
                 last_saved = save_checkpoint(store, signature, done, saved_state, history, timings)
             for sink in sinks:
@@ -206,6 +208,7 @@ def run_loop(
             if progress is not None:
                 progress(latest)
         timings["host_gap_s"] = host_gap
+        timings["dispatch_s"] = dispatch
         timings["loop_s"] = time.perf_counter() - start
         if stop and guard.received is not None:
             raise RunInterrupted(guard.received, done, total, None if store is None else str(store.directory))

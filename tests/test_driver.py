@@ -92,8 +92,11 @@ def test_train_and_train_seeds_give_the_same_outputs(tmp_path, capfd):
         assert [line["selected"] for line in mine] == both.metrics["selected"][i].tolist()
         assert list((tmp_path / "tb" / f"seed{seed}").glob("events.out.tfevents.*"))
     # The same timings from the same loop.
-    expected = {"build_s", "warm_up_s", "to_compiled_loop_s", "first_chunk_s", "loop_s", "host_gap_s"}
+    expected = {"build_s", "warm_up_s", "to_compiled_loop_s", "first_chunk_s", "loop_s", "host_gap_s", "dispatch_s"}
     assert set(one.timings) == set(both.timings) == expected
+    for timings in (one.timings, both.timings):  # two disjoint parts of the loop's time
+        assert 0 <= timings["host_gap_s"] and 0 <= timings["dispatch_s"]
+        assert timings["host_gap_s"] + timings["dispatch_s"] <= timings["loop_s"]
 
 
 def test_the_progress_bar_of_seeds_shows_all_steps_the_best_seed_and_the_smallest_archive():

@@ -13,7 +13,9 @@ after every chunk (the command line's default saves every chunk as well), at two
 - ``compute_share``: ``chunks_alone_s / loop_s``, the share of the loop's wall time the device
   computes; what is left is the host's work that the device waited for;
 - ``host_gap_s`` where the trainer records it: the host's time between a chunk's end and the
-  next chunk's dispatch.
+  next chunk's dispatch; ``dispatch_s``: the time inside the chunk calls (near 0 where a call
+  returns at once; on the H100 most of the loop, since a call there returns only once its chunk
+  is about done, and the host's work after it does not overlap the device).
 
 Each setting runs ``--repeats`` times (the median is kept, the raw figures too). On the CPU
 the host's work and XLA's threads share the same cores, and ``chunks_alone_s`` measured on a
@@ -88,6 +90,7 @@ def measure(log_every: int, repeats: int) -> dict:
             "compute_share": alone / timings["loop_s"],
             "checkpoint_s": timings.get("checkpoint_s"),
             "host_gap_s": timings.get("host_gap_s"),
+            "dispatch_s": timings.get("dispatch_s"),
         })
     median = {k: statistics.median(r[k] for r in runs) for k in ("loop_s", "chunks_alone_s", "compute_share")}
     return {"log_every": log_every, "chunks": -(-ITERATIONS // log_every), **median, "runs": runs}
