@@ -23,9 +23,10 @@ from typing import Any
 
 import numpy as np
 
-from edocs_jax import presets
+from edocs_jax import envs, presets
 from edocs_jax.clustering import CLUSTERINGS
-from edocs_jax.envs.base import BEHAVIORS, PHYSICS_BACKENDS
+from edocs_jax.envs import playground
+from edocs_jax.envs.base import ALL_BEHAVIORS, BEHAVIORS, FEET_CONTACT, PHYSICS_BACKENDS
 from edocs_jax.registry import ALGORITHMS
 from edocs_jax.strategies import OPTIMIZERS
 
@@ -209,8 +210,11 @@ class Config:
     """Steps per episode; None: the env's default."""
     eval_episodes: int = field(1, POSITIVE)
     """Episodes that evaluate each offspring (and each warm-up policy)."""
-    behavior: str | None = field(None, one_of(BEHAVIORS).or_none("the env's"))
-    """Behaviour characterization: "final_state" or "action"; None: the env's default."""
+    behavior: str | None = field(None, one_of(ALL_BEHAVIORS).or_none("the env's"))
+    """Behaviour characterization: "final_state" or "action", or "feet_contact" (per foot, the share
+    of the episode's control steps on the floor) for the Playground envs whose robot has feet
+    (``edocs_jax.envs.playground.FEET``: walker, cheetah, hopper, humanoid), which then takes its
+    insertion threshold (0.05) and [0, 1] bounds from the descriptor; None: the env's default."""
     behavior_states: int = field(20, POSITIVE)
     """States that the action-based characterization reads (§4.3: 20)."""
 
@@ -380,8 +384,28 @@ def checkpoints_fall_on_chunk_ends(config: Config) -> None:
              "set: checkpoints are written between compiled chunks of log_every iterations")
 
 
+def behavior_fits_the_env(config: Config) -> None:
+    """``"feet_contact"`` only for a Playground env with feet (:data:`edocs_jax.envs.playground.FEET`).
+
+    Checked here for a registered name; a name that is not one (an unknown Playground name, which
+    ``train`` refuses with the closest names, or the label of a user's env object) is left to
+    ``train``, which checks the env itself (:func:`edocs_jax.program.resolve`)."""
+    if config.behavior != FEET_CONTACT:
+        return
+    if playground.is_playground(config.env):
+        bare = config.env[len(playground.PREFIX):]
+        message = playground.behavior_message(bare, FEET_CONTACT) if bare in playground.ALL_ENVS else None
+        if message is not None:
+            raise ValueError(f"Config.{message}")
+    elif config.env in envs.names():
+        raise ValueError(
+            f"Config.behavior = 'feet_contact' is invalid for {config.env!r}: it is for the Playground envs whose "
+            f"robot has feet ({playground.feet_names()}); {config.env}'s behaviours: {', '.join(map(repr, BEHAVIORS))}"
+        )
+
+
 RULES = (selection_fits_the_archive, budget_is_whole_iterations, episodes_fit_the_count, ablations_fit_the_algorithm,
-         checkpoints_fall_on_chunk_ends)
+         checkpoints_fall_on_chunk_ends, behavior_fits_the_env)
 """The rules between fields, the simplest first; each runs once every field is valid on its own."""
 
 

@@ -30,7 +30,7 @@ from edocs_jax import sharding as sharding_lib
 from edocs_jax.bandits import ucb as bandit_lib
 from edocs_jax.containers import archive as archive_lib
 from edocs_jax.containers import novelty as novelty_lib
-from edocs_jax.envs.base import TaskSpec
+from edocs_jax.envs.base import STATE_BEHAVIORS, TaskSpec
 from edocs_jax.policy import ObsStats
 from edocs_jax.rollout import Episodes, action_descriptors, run_episodes
 from edocs_jax.selection.base import Algorithm
@@ -240,10 +240,11 @@ def best_reward_slot(archive: archive_lib.Archive) -> jax.Array:
 
 def quality_diversity(spec: TaskSpec, archive: archive_lib.Archive, behavior: str) -> dict[str, jax.Array]:
     """``coverage``, ``qd_score`` and ``reached_goal``, those the task's spec defines (see
-    :func:`iteration_metrics`). The grid divides the bounds of the final-state descriptor,
-    so a run of the action characterization gets no coverage or QD-score."""
+    :func:`iteration_metrics`). The grid divides the bounds of the descriptor the env computes
+    (its final state, or its feet's contact shares), so a run of the action characterization
+    gets no coverage or QD-score."""
     metrics = {}
-    if spec.qd_grid is not None and spec.descriptor_bounds is not None and behavior == "final_state":
+    if spec.qd_grid is not None and spec.descriptor_bounds is not None and behavior in STATE_BEHAVIORS:
         metrics.update(
             qd.grid_metrics(
                 archive.descriptors, archive.rewards, archive.valid, spec.descriptor_bounds, spec.qd_grid,

@@ -36,9 +36,17 @@ def resolve(config: Config, env: Any) -> Config:
     by the env used (``edocs_jax.envs.label``).
 
     The env's insertion threshold is in the units of its own behaviour characterization,
-    so a config that picks another characterization must give its threshold too.
+    so a config that picks another characterization must give its threshold too, except
+    ``"feet_contact"``: the env computes that descriptor only when built for it
+    (:func:`make_env`), and then it is the env's own, with its own threshold.
     """
     spec = envs.task_spec(env)
+    if config.behavior == envs.FEET_CONTACT and spec.behavior != envs.FEET_CONTACT:
+        raise ValueError(
+            f"Config.behavior = 'feet_contact' is invalid for this env: its descriptor is not its feet's contact "
+            f"shares (env.behavior is {spec.behavior!r}); make it with behavior='feet_contact', as "
+            "edocs_jax.envs.make('playground/WalkerWalk', behavior='feet_contact')"
+        )
     if config.insert_threshold is None and spec.insert_threshold is None:
         raise ValueError(envs.base.missing_threshold_message(spec))
     if config.behavior not in (None, spec.behavior) and config.insert_threshold is None:
@@ -63,6 +71,8 @@ def make_env(config: Config, num_seeds: int = 1) -> Any:
     the largest batch the run steps at once: every seed's perturbation rollouts, evaluation
     or warm-up episodes (``edocs_jax.envs.warp``)."""
     envs.check_name(config.env)
+    # The foot-contact descriptor is computed by the env when built for it (a Playground option).
+    options = {"behavior": config.behavior} if config.behavior == envs.FEET_CONTACT else {}
     if config.env not in envs.PHYSICS_TASKS:
         if config.backend is not None:
             raise ValueError(
@@ -72,11 +82,11 @@ def make_env(config: Config, num_seeds: int = 1) -> Any:
         return envs.make(config.env)
     backend = config.backend or envs.default_backend()
     if backend != envs.WARP_BACKEND:
-        return envs.make(config.env, backend=backend)
+        return envs.make(config.env, backend=backend, **options)
     num_parents = selection.get(config.algo).num_parents(config)
     episodes = config.eval_episodes * max(num_parents, config.archive_size)
     max_worlds = num_seeds * max(num_parents * 2 * config.num_pairs, episodes)
-    return envs.make(config.env, backend=backend, max_worlds=max_worlds)
+    return envs.make(config.env, backend=backend, max_worlds=max_worlds, **options)
 
 
 def build(config: Config, env: Any = None, num_seeds: int = 1) -> tuple[Context, selection.Algorithm]:

@@ -15,8 +15,10 @@ from typing import Any
 
 from edocs_jax.envs import playground, quiet
 from edocs_jax.envs.base import (
+    ALL_BEHAVIORS,
     BEHAVIORS,
     CONTRACT,
+    FEET_CONTACT,
     PHYSICS_BACKENDS,
     WARP_BACKEND,
     EpisodeMetric,
@@ -123,8 +125,10 @@ def make(name: str, **options: Any) -> Any:
 
 
 __all__ = [
+    "ALL_BEHAVIORS",
     "BEHAVIORS",
     "CONTRACT",
+    "FEET_CONTACT",
     "PHYSICS_BACKENDS",
     "PHYSICS_TASKS",
     "WARP_BACKEND",

@@ -17,7 +17,8 @@ optional; :func:`task_spec` reads them with the defaults below, so any Brax env 
 keeps the contract can be trained on.
 
 - ``episode_length`` (int): steps per episode when the config does not set one.
-- ``behavior`` ("final_state" or "action"): the default behaviour characterization.
+- ``behavior`` ("final_state" or "action", or "feet_contact" for an env built to compute it,
+  :data:`FEET_CONTACT`): the default behaviour characterization.
 - ``insert_threshold`` (float): the default archive insertion distance, in descriptor units.
   There is no default: a run on an env without one must set ``Config.insert_threshold``
   (the trainer refuses to guess; see :func:`missing_threshold_message`).
@@ -47,6 +48,14 @@ from typing import Any, Literal
 import jax
 
 BEHAVIORS = ("final_state", "action")
+"""The characterizations every env has: its descriptor at the episode's end, the policy's actions."""
+FEET_CONTACT = "feet_contact"
+"""Per foot, the share of the episode's control steps with the foot on the floor: an env computes it
+in ``State.info["descriptor"]`` when built for it (``edocs_jax.envs.playground.FEET``'s envs, made
+with ``behavior="feet_contact"``), and the trainer reads it at the episode's end, as the final state."""
+STATE_BEHAVIORS = ("final_state", FEET_CONTACT)
+"""The characterizations read from ``State.info["descriptor"]`` at the episode's end (not "action")."""
+ALL_BEHAVIORS = (*BEHAVIORS, FEET_CONTACT)
 # The physics the MJX tasks can be stepped on: MJX-JAX, MJX's Warp implementation
 # (``edocs_jax.envs.warp``), and Brax's own pipelines.
 WARP_BACKEND = "mjx_warp"
@@ -277,8 +286,8 @@ def _check_task_attributes(env: Any, state: Any, stepped: Any, descriptor_size: 
         raise ValueError(f"the env's task attributes could not be read ({error}); see edocs_jax.envs.base") from error
     if spec.episode_length < 1:
         raise ValueError(f"env.episode_length is {spec.episode_length}, expected an integer >= 1")
-    if spec.behavior not in BEHAVIORS:
-        raise ValueError(f"env.behavior is {spec.behavior!r}, expected one of {BEHAVIORS}")
+    if spec.behavior not in ALL_BEHAVIORS:
+        raise ValueError(f"env.behavior is {spec.behavior!r}, expected one of {ALL_BEHAVIORS}")
     if spec.insert_threshold is not None and (not math.isfinite(spec.insert_threshold) or spec.insert_threshold < 0):
         raise ValueError(f"env.insert_threshold is {spec.insert_threshold}, expected a finite number >= 0")
     if spec.descriptor_bounds is not None:

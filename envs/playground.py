@@ -51,7 +51,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from edocs_jax.envs.base import WARP_BACKEND
+from edocs_jax.envs.base import FEET_CONTACT, WARP_BACKEND
 
 PREFIX = "playground/"
 INSTALL_HINT = 'pip install -e ".[playground]" (playground 0.2.0)'
@@ -63,6 +63,8 @@ POSITION_THRESHOLD = 0.5  # metres, as the paper's final-(x, y) tasks
 ARENA_THRESHOLD_FRACTION = 1 / 20  # of an arena's side: the point maze's 0.1 in its side of 2
 GRID_2D = (20, 20)
 GRID_1D = (50,)
+FEET_THRESHOLD = 0.05  # a twentieth of a contact share's [0, 1], as ARENA_THRESHOLD_FRACTION of an arena
+FEET_KEYS = ("feet_contact_steps", "feet_control_steps")  # the running sums the task carries in State.info
 
 # Playground 0.2.0's registry (mujoco_playground.registry.ALL_ENVS), in its order: listed here so
 # that names() and check_name() answer without importing Playground (about 10 s of imports);
@@ -160,6 +162,93 @@ DESCRIPTORS: dict[str, Descriptor] = {
         for name in LOCOMOTION
     },
 }
+
+
+@dataclasses.dataclass(frozen=True)
+class Feet:
+    """A robot's feet for the foot-contact descriptor: per foot, the share of the episode's
+    control steps after which that foot touches the floor.
+
+    ``bodies``: one body per foot, in the descriptor's order; a foot is every geom of its body
+    (the humanoid's foot bodies hold two capsules each). ``floor``: the floor geom's name.
+    """
+
+    bodies: tuple[str, ...]
+    floor: str
+    what: str
+
+
+FEET: dict[str, Feet] = {
+    # Bodies and floors as named in Playground 0.2.0's dm_control_suite/xmls (walker.xml, ...).
+    **{name: Feet(("left_foot", "right_foot"), "floor", "left and right foot of the walker")
+       for name in ("WalkerStand", "WalkerWalk", "WalkerRun")},
+    "CheetahRun": Feet(("bfoot", "ffoot"), "ground", "back and front foot of the cheetah"),
+    **{name: Feet(("foot",), "floor", "the hopper's foot") for name in ("HopperStand", "HopperHop")},
+    **{name: Feet(("left_foot", "right_foot"), "floor", "left and right foot of the humanoid")
+       for name in ("HumanoidStand", "HumanoidWalk", "HumanoidRun")},
+}
+"""The Playground envs whose robot has feet, which take ``behavior="feet_contact"``. The Menagerie
+robots are left out: Playground names their foot geoms in Python (``go1_constants.FEET_GEOMS``
+and the like), but their floors and contact pairs are in scene files that are not here to check
+against."""
+
+
+def behaviors(name: str) -> tuple[str, ...]:
+    """The behaviour characterizations the Playground env ``name`` (bare) takes, its default first:
+    the final state where it has a :data:`DESCRIPTORS` entry, ``"feet_contact"`` where it has
+    :data:`FEET`, and the action characterization, which every env has."""
+    return (
+        *(("final_state",) if name in DESCRIPTORS else ()),
+        *((FEET_CONTACT,) if name in FEET else ()),
+        "action",
+    )
+
+
+def feet_names() -> str:
+    """The envs of :data:`FEET`, for messages: ``playground/CheetahRun, playground/HopperHop, ...``."""
+    return ", ".join(PREFIX + name for name in sorted(FEET))
+
+
+def behavior_message(name: str, behavior: object) -> str | None:
+    """Why ``behavior`` is not one of the Playground env ``name``'s (bare), in one line; None when it is."""
+    valid = behaviors(name)
+    if behavior in valid:
+        return None
+    why = f" (feet_contact: the envs whose robot has feet, {feet_names()})" if behavior == FEET_CONTACT else ""
+    return f"behavior = {behavior!r} is invalid for {PREFIX}{name}{why}; its behaviours: {', '.join(map(repr, valid))}"
+
+
+def foot_geoms(mj_model: Any, feet: Feet) -> tuple[np.ndarray, int]:
+    """The geom ids of each foot of ``feet`` (feet x most geoms of a foot, padded with -1) and the
+    floor's geom id, in ``mj_model``; ValueError naming a foot without geoms."""
+    geom_body = np.asarray(mj_model.geom_bodyid)
+    per_foot = []
+    for body in feet.bodies:
+        geoms = np.flatnonzero(geom_body == mj_model.body(body).id)
+        if not len(geoms):
+            raise ValueError(f"foot body {body!r} has no geoms to touch the floor with")
+        per_foot.append(geoms)
+    table = np.full((len(per_foot), max(len(g) for g in per_foot)), -1, np.int32)
+    for i, geoms in enumerate(per_foot):
+        table[i, : len(geoms)] = geoms
+    return table, int(mj_model.geom(feet.floor).id)
+
+
+def feet_in_contact(contact: Any, geoms: np.ndarray, floor: int) -> jax.Array:
+    """Per foot, 1.0 if any of its ``geoms`` (a row of :func:`foot_geoms`' table) touches the
+    ``floor`` geom in MJX's ``contact`` (``Data.contact``), else 0.0.
+
+    A contact touches when its ``dist`` is <= 0 (no gap; negative: penetration), QDax's and
+    Brax's test. MJX-JAX's contact arrays hold every candidate pair of the model, touching or
+    not, with ``geom`` (n, 2) their geom ids in either order: the test reads all of them.
+    """
+    geom = jnp.asarray(contact.geom).reshape(-1, 2)
+    first, second = geom[:, 0], geom[:, 1]
+    # The geom on the other side of a floor contact; -2 (no geom, nor the table's padding) otherwise.
+    other = jnp.where(first == floor, second, jnp.where(second == floor, first, -2))
+    touching = jnp.asarray(contact.dist).reshape(-1) <= 0
+    hit = touching[None, :, None] & (other[None, :, None] == jnp.asarray(geoms)[:, None, :])
+    return jnp.any(hit, axis=(1, 2)).astype(jnp.float32)
 
 
 def installed() -> bool:
@@ -300,10 +389,16 @@ class PlaygroundTask:
     ``State`` is Brax's (``brax.envs.base.State``): ``pipeline_state`` holds MJX's ``Data``, ``obs``
     the flat observation, ``info`` Playground's info with ``"descriptor"`` added (and, for a dict
     observation, the whole observation under ``"playground_obs"``, which Playground's ``step`` reads
-    back), ``metrics`` Playground's metrics. ``unwrapped`` is Playground's env.
+    back; with ``behavior="feet_contact"``, the running sums of :data:`FEET_KEYS`), ``metrics``
+    Playground's metrics. ``unwrapped`` is Playground's env.
+
+    ``behavior``: None, the env's default (its final-state descriptor, else the action
+    characterization), or one of :func:`behaviors`; ``"feet_contact"`` makes the descriptor the
+    feet's contact shares (:meth:`feet_step`), with bounds [0, 1] per foot, a 20 x 20 grid for two
+    feet (50 cells for one) and an insertion threshold of :data:`FEET_THRESHOLD`.
     """
 
-    def __init__(self, env: Any, name: str, backend: str):
+    def __init__(self, env: Any, name: str, backend: str, behavior: str | None = None):
         self.unwrapped = env
         self.name = PREFIX + name
         self.backend = backend
@@ -311,47 +406,102 @@ class PlaygroundTask:
         self.episode_length = int(config.episode_length)
         self.dt = float(config.ctrl_dt)
         seconds = self.episode_length * self.dt
+        message = None if behavior is None else behavior_message(name, behavior)
+        if message is not None:
+            raise ValueError(message)
         self.descriptor = DESCRIPTORS.get(name)
         self.descriptor_note: str | None = None
         self._body: int | None = None
-        if self.descriptor is None:
-            self.behavior = "action"
+        self._feet: tuple[np.ndarray, int] | None = None
+        self.behavior = behavior or ("final_state" if self.descriptor is not None else "action")
+        if self.behavior == FEET_CONTACT:
+            if backend != "mjx":
+                # MJX-Warp keeps one contact pool for the whole batch (Data.contact is not per world).
+                raise ValueError(
+                    f"behavior 'feet_contact' is invalid on backend {backend!r} for {self.name}: it reads MJX-JAX's "
+                    "per-world Data.contact; use backend 'mjx'"
+                )
+            feet = FEET[name]
+            self._feet = foot_geoms(env.mj_model, feet)
+            count = len(feet.bodies)
+            self.insert_threshold = FEET_THRESHOLD
+            self.descriptor_bounds = ((0.0,) * count, (1.0,) * count)
+            self.qd_grid = GRID_2D if count == 2 else GRID_1D
+            self.reward_floor = 0.0
+            self.descriptor_names = tuple(f"contact share of {body}" for body in feet.bodies)
+        elif self.behavior == "action":
             self.insert_threshold = action_threshold(int(env.action_size))
-            self.descriptor_note = (
-                f"note: {self.name} has no final-state descriptor of its own; it runs with the action "
-                f"characterization (the policy's actions on {ACTION_STATES} visited states, paper §4.3)"
-            )
-        else:
-            self.behavior = "final_state"
+            if self.descriptor is None:
+                self.descriptor_note = (
+                    f"note: {self.name} has no final-state descriptor of its own; it runs with the action "
+                    f"characterization (the policy's actions on {ACTION_STATES} visited states, paper §4.3)"
+                )
+        if self.descriptor is not None:
+            self._body = descriptor_body(env.mj_model, self.descriptor)
+            self._axes = np.asarray(self.descriptor.axes)
+        if self.behavior == "final_state":
             self.insert_threshold = self.descriptor.insert_threshold(seconds)
             self.descriptor_bounds = self.descriptor.bounds(seconds)
             if self.descriptor.grid:
                 self.qd_grid = GRID_2D if len(self.descriptor.axes) == 2 else GRID_1D
                 self.reward_floor = 0.0
-            self._body = descriptor_body(env.mj_model, self.descriptor)
-            self._axes = np.asarray(self.descriptor.axes)
+            self.descriptor_names = tuple(f"final {'xy'[axis]}" for axis in self.descriptor.axes)
 
     @property
     def action_size(self) -> int:
         return int(self.unwrapped.action_size)
 
     def describe(self, data: Any) -> jax.Array:
-        """The behaviour descriptor of MJX ``data``: the descriptor body's world position on its axes
-        (a constant 0 for an env without one: its runs use the action characterization)."""
+        """The final-state descriptor of MJX ``data``: the descriptor body's world position on its
+        axes (a constant 0 for an env without one: its runs use the action characterization)."""
         if self._body is None:
             return jnp.zeros((1,), jnp.float32)
         return data.xpos[self._body, self._axes].astype(jnp.float32)
+
+    def feet_contacts(self, data: Any) -> jax.Array:
+        """Per foot, 1.0 if it touches the floor in MJX ``data`` (:func:`feet_in_contact`)."""
+        geoms, floor = self._feet
+        return feet_in_contact(data.contact, geoms, floor)
+
+    def feet_step(self, info: dict[str, Any], data: Any) -> dict[str, Any]:
+        """The foot-contact descriptor after one more control step ending in ``data``: the sums of
+        ``info`` (the previous step's, or the reset's zeros) with this step's contacts added, and
+        ``"descriptor"``, per foot the share of the episode's control steps so far that ended with
+        the foot on the floor.
+
+        As QDax's ``feet_contact`` tasks (``FeetContactWrapper`` and ``get_feet_contact_proportion``,
+        qdax 0.5.0), the share is the mean of a 0/1 contact per foot, a contact of ``dist`` <= 0 with
+        the floor. QDax averages the contact of each transition's first state (the reset's
+        included, the last step's not); ours, of the states each control step ends in, so that the
+        share after a step is final whenever the rollout stops (at ``done`` or the episode's end)
+        and the reset state, which no action chose, does not count. Substeps between control steps
+        are not read.
+        """
+        steps = info[FEET_KEYS[0]] + self.feet_contacts(data)
+        count = info[FEET_KEYS[1]] + 1.0
+        return {FEET_KEYS[0]: steps, FEET_KEYS[1]: count, "descriptor": steps / count}
 
     def reset(self, rng: jax.Array) -> Any:
         return self._to_brax(self.unwrapped.reset(rng))
 
     def step(self, state: Any, action: jax.Array) -> Any:
-        return self._to_brax(self.unwrapped.step(self._to_playground(state), action))
+        feet = {key: state.info[key] for key in FEET_KEYS} if self._feet is not None else None
+        return self._to_brax(self.unwrapped.step(self._to_playground(state), action), feet)
 
-    def _to_brax(self, pg_state: Any) -> Any:
+    def _to_brax(self, pg_state: Any, feet: dict[str, jax.Array] | None = None) -> Any:
+        """Playground's state as the contract's; ``feet``: the previous step's foot-contact sums
+        (None at a reset: they start at zero, and so does the descriptor)."""
         from brax.envs.base import State
 
-        info = {**pg_state.info, "descriptor": self.describe(pg_state.data)}
+        if self._feet is None:
+            added = {"descriptor": self.describe(pg_state.data)}
+        elif feet is None:
+            count = len(self._feet[0])
+            zeros = jnp.zeros((count,), jnp.float32)
+            added = {FEET_KEYS[0]: zeros, FEET_KEYS[1]: jnp.zeros((), jnp.float32), "descriptor": zeros}
+        else:
+            added = self.feet_step(feet, pg_state.data)
+        info = {**pg_state.info, **added}
         obs = pg_state.obs
         if isinstance(obs, dict):
             if "state" not in obs:
@@ -373,7 +523,8 @@ class PlaygroundTask:
     def _to_playground(self, state: Any) -> Any:
         from mujoco_playground._src.mjx_env import State
 
-        info = {k: v for k, v in state.info.items() if k not in ("descriptor", "playground_obs")}
+        ours = ("descriptor", "playground_obs", *FEET_KEYS)
+        info = {k: v for k, v in state.info.items() if k not in ours}
         obs = state.info.get("playground_obs", state.obs)
         return State(
             data=state.pipeline_state, obs=obs, reward=state.reward, done=state.done, metrics=state.metrics, info=info
@@ -393,15 +544,25 @@ class PlaygroundTask:
         return render_array(self.unwrapped.mj_model, converted, **options)
 
     def draw(self, ax: Any) -> None:
-        """The descriptor's bounds (grey frame) and the origin, where the body starts, under the
-        archive plot (2-D descriptors; the plot draws no 1-D archive)."""
-        if self.descriptor is None or len(self.descriptor.axes) != 2:
+        """The descriptor's bounds under the archive plot: a grey frame (2-D descriptors) or the x
+        limits (1-D, whose plot puts the reward on y), and the origin, where a final-state body
+        starts. Nothing for the action characterization, which has no bounds."""
+        bounds = getattr(self, "descriptor_bounds", None)
+        if self.behavior == "action" or bounds is None:
+            return
+        low, high = bounds
+        origin = self.behavior == "final_state"
+        if len(low) == 1:
+            ax.set_xlim(low[0], high[0])
+            if origin:
+                ax.axvline(0.0, color="k", linestyle=":", linewidth=1, label="origin")
             return
         from matplotlib.patches import Rectangle
 
-        (x0, y0), (x1, y1) = self.descriptor_bounds
+        (x0, y0), (x1, y1) = low, high
         ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, fill=False, edgecolor="0.4", label="descriptor bounds"))
-        ax.plot(0.0, 0.0, marker="o", color="k", linestyle="", label="origin")
+        if origin:
+            ax.plot(0.0, 0.0, marker="o", color="k", linestyle="", label="origin")
         ax.set_xlim(x0, x1)
         ax.set_ylim(y0, y1)
         ax.set_aspect("equal")
@@ -414,6 +575,7 @@ def make(
     allow_cpu: bool = False,
     config_overrides: dict[str, Any] | None = None,
     verbose: bool = True,
+    behavior: str | None = None,
 ) -> PlaygroundTask:
     """``playground/<Name>`` adapted to the edocs contract (module docstring).
 
@@ -421,9 +583,14 @@ def make(
     unless ``allow_cpu``), whose contact pool is sized for ``max_worlds`` envs stepped at once.
     ``config_overrides``: Playground's flattened config keys (``{"episode_length": 200}``);
     ``impl`` comes from ``backend``. ``verbose``: print the one-line note of an env without a
-    final-state descriptor.
+    final-state descriptor. ``behavior``: None (the env's default) or one of :func:`behaviors`,
+    e.g. ``"feet_contact"`` for the envs of :data:`FEET` (MJX-JAX only), refused in one line
+    naming the env's valid ones.
     """
     bare = check_name(name)
+    message = None if behavior is None else behavior_message(bare, behavior)
+    if message is not None:
+        raise ValueError(message)
     if backend not in BACKENDS:
         raise ValueError(
             f"backend {backend!r} is invalid for {name}: Playground's envs run on {' or '.join(BACKENDS)}"
@@ -438,7 +605,12 @@ def make(
         warp.check_warp(allow_cpu)
         sized = load(bare, IMPLS["mjx"], overrides)  # MJX-JAX allocates every candidate: it sizes Warp's pool
         overrides = {**warp_capacity(sized, max_worlds), **overrides}
-    task = PlaygroundTask(load(bare, IMPLS[backend], overrides), bare, backend)
+    if behavior == FEET_CONTACT and backend != "mjx":
+        raise ValueError(
+            f"behavior 'feet_contact' is invalid on backend {backend!r} for {name}: it reads MJX-JAX's per-world "
+            "Data.contact; use backend 'mjx'"
+        )
+    task = PlaygroundTask(load(bare, IMPLS[backend], overrides), bare, backend, behavior)
     if verbose and task.descriptor_note is not None:
         print(task.descriptor_note, file=sys.stderr, flush=True)
     return task

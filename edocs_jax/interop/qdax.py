@@ -53,6 +53,7 @@ import numpy as np
 
 from edocs_jax import envs, qd
 from edocs_jax.containers.archive import Archive
+from edocs_jax.envs.base import STATE_BEHAVIORS
 from edocs_jax.policy import ObsStats
 from edocs_jax.rollout import run_episodes
 
@@ -280,8 +281,12 @@ def scoring_function(ctx: Context, stats: ObsStats | None = None) -> ScoringFn:
     0); ``extra_scores`` holds the task's eval metrics by name and ``env_steps``, each
     episode's live steps.
     """
-    if ctx.config.behavior != "final_state":
-        raise ValueError(f"scoring_function needs the final-state behaviour, not {ctx.config.behavior!r}")
+    if ctx.config.behavior not in STATE_BEHAVIORS:
+        # The descriptor must be the env's (final state or feet contact): QDax's scoring has no behaviour states.
+        raise ValueError(
+            f"scoring_function needs a behaviour the env computes ({', '.join(STATE_BEHAVIORS)}), not "
+            f"{ctx.config.behavior!r}"
+        )
     stats = ObsStats.create(ctx.obs_size) if stats is None else stats
     metric_specs = ctx.spec.eval_metrics
     names = [metric.name for metric in metric_specs]
