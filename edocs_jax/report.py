@@ -181,8 +181,9 @@ def archive_figure(archive: Any, env: Any, title: str = "archive") -> Any:
     """The archive's behaviours over the task (as the paper's Figure 4), coloured by reward on
     :func:`reward_norm`'s scale.
 
-    Only the first two descriptor dimensions are drawn; the env's ``draw(ax)`` (walls,
-    goal), when it has one, goes underneath; the legend goes below the axes, off the points.
+    Only the first two descriptor dimensions are drawn (a 1-D one against the reward, see
+    :func:`draw_archive`); the env's ``draw(ax)`` (walls, goal), when it has one, goes
+    underneath; the legend goes below the axes, off the points.
     """
     plt = _figure()
     fig, ax = plt.subplots(figsize=(5, 5))
@@ -198,36 +199,48 @@ def archive_figure(archive: Any, env: Any, title: str = "archive") -> Any:
 
 def draw_archive(ax: Any, descriptors: np.ndarray, rewards: np.ndarray, env: Any, norm: Any) -> Any:
     """One archive's behaviours onto ``ax``: the env's drawing, the points coloured by reward on
-    ``norm``, the best policy ringed; returns the points' collection (None: nothing drawn)."""
+    ``norm``, the best policy ringed; returns the points' collection (None: nothing drawn).
+
+    A descriptor of two or more dimensions is drawn on its first two; a 1-D one (the final x of
+    a planar runner, a one-foot hopper's contact share) on x, against each policy's reward on y.
+    The axis labels are the env's ``descriptor_names`` where it has them."""
     if hasattr(env, "draw"):
         env.draw(ax)
     _pad_limits(ax)
+    names = tuple(getattr(env, "descriptor_names", ()) or ())
     points = None
-    if descriptors.ndim == 2 and descriptors.shape[1] >= 2 and len(rewards):
-        points = ax.scatter(descriptors[:, 0], descriptors[:, 1], c=rewards, cmap="viridis", norm=norm,
-                            edgecolors="k", zorder=3)
+    if descriptors.ndim == 2 and descriptors.shape[1] >= 1 and len(rewards):
+        one = descriptors.shape[1] == 1
+        xy = np.stack([descriptors[:, 0], rewards], 1) if one else descriptors[:, :2]
+        points = ax.scatter(xy[:, 0], xy[:, 1], c=rewards, cmap="viridis", norm=norm, edgecolors="k", zorder=3)
         best = int(np.argmax(rewards))
         # A ring around the best policy's point, not a filled marker: the goal's star stays in
         # sight when the best policy ends on it.
-        ax.scatter(*descriptors[best, :2], marker="o", s=260, facecolors="none", edgecolors="red", linewidths=2,
-                   zorder=4, label="best policy")
+        ax.scatter(*xy[best], marker="o", s=260, facecolors="none", edgecolors="red", linewidths=2, zorder=4,
+                   label="best policy")
     for line in ax.get_lines():  # the env's markers (goal, start) above the points
         line.set_zorder(5)
-    ax.set_xlabel("behaviour 1 (final x)")
-    ax.set_ylabel("behaviour 2 (final y)")
+    if descriptors.ndim == 2 and descriptors.shape[1] == 1:
+        ax.set_xlabel(f"behaviour ({names[0] if names else 'final x'})")
+        ax.set_ylabel("episode reward")
+    else:
+        ax.set_xlabel(f"behaviour 1 ({names[0] if len(names) > 1 else 'final x'})")
+        ax.set_ylabel(f"behaviour 2 ({names[1] if len(names) > 1 else 'final y'})")
     return points
 
 
 def _pad_limits(ax: Any, fraction: float = 0.05) -> None:
-    """Widens the axes' limits (the env's bounds, when it draws) by ``fraction`` of their span
-    each side, so that markers at the bounds are not cut by the plot's edge."""
-    if not ax.get_autoscale_on():
-        for get, set_ in ((ax.get_xlim, ax.set_xlim), (ax.get_ylim, ax.set_ylim)):
+    """Widens each axis's limits (the env's bounds, where it set them) by ``fraction`` of their
+    span each side, so that markers at the bounds are not cut by the plot's edge; an axis left to
+    autoscale (a 1-D plot's rewards) gets that margin around its data instead."""
+    for autoscaled, get, set_, margin in ((ax.get_autoscalex_on, ax.get_xlim, ax.set_xlim, ax.set_xmargin),
+                                          (ax.get_autoscaley_on, ax.get_ylim, ax.set_ylim, ax.set_ymargin)):
+        if autoscaled():
+            margin(fraction)
+        else:
             low, high = get()
             pad = fraction * (high - low)
             set_(low - pad, high + pad)
-    else:
-        ax.margins(fraction)
 
 
 def _legend_below(ax: Any, axes: list[Any]) -> None:

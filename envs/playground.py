@@ -244,10 +244,12 @@ def feet_in_contact(contact: Any, geoms: np.ndarray, floor: int) -> jax.Array:
     """
     geom = jnp.asarray(contact.geom).reshape(-1, 2)
     first, second = geom[:, 0], geom[:, 1]
-    # The geom on the other side of a floor contact; -2 (no geom, nor the table's padding) otherwise.
+    # The geom on the other side of a floor contact; -2 (no geom) otherwise.
     other = jnp.where(first == floor, second, jnp.where(second == floor, first, -2))
     touching = jnp.asarray(contact.dist).reshape(-1) <= 0
-    hit = touching[None, :, None] & (other[None, :, None] == jnp.asarray(geoms)[:, None, :])
+    geoms = jnp.asarray(geoms)
+    is_foot = (other[None, :, None] == geoms[:, None, :]) & (geoms[:, None, :] >= 0)  # the table's -1 pads
+    hit = touching[None, :, None] & is_foot
     return jnp.any(hit, axis=(1, 2)).astype(jnp.float32)
 
 
@@ -459,9 +461,12 @@ class PlaygroundTask:
         return data.xpos[self._body, self._axes].astype(jnp.float32)
 
     def feet_contacts(self, data: Any) -> jax.Array:
-        """Per foot, 1.0 if it touches the floor in MJX ``data`` (:func:`feet_in_contact`)."""
+        """Per foot, 1.0 if it touches the floor in MJX ``data`` (:func:`feet_in_contact`).
+
+        MJX 3.17 keeps MJX-JAX's contacts in ``Data._impl.contact`` (its ``Data.contact`` is a
+        deprecated alias that warns on every trace)."""
         geoms, floor = self._feet
-        return feet_in_contact(data.contact, geoms, floor)
+        return feet_in_contact(data._impl.contact, geoms, floor)
 
     def feet_step(self, info: dict[str, Any], data: Any) -> dict[str, Any]:
         """The foot-contact descriptor after one more control step ending in ``data``: the sums of

@@ -14,6 +14,11 @@
 - descriptors against the physics itself: after every step of a rollout, MuJoCo's own forward
   kinematics (``mujoco.mj_kinematics``, on a ``MjData`` of the env's ``MjModel``, no MJX) puts the
   descriptor's body where the descriptor says;
+- the foot-contact descriptor (``behavior="feet_contact"``): the contact test on constructed
+  contacts, the running share against NumPy's cumulative mean, each foot's geoms by name, the
+  shares of a CheetahRun rollout against MuJoCo's own collision detection (slow), the refusals,
+  and a tiny EDO-CS run on WalkerWalk (slow, CI) whose archive lies in [0, 1]^2;
+- the archive plot of 1-D descriptors (final x, a hopper's contact share) against the reward;
 - training (slow: an MJX program compiles for a minute or more on a 2-core CPU): EDO-CS and
   Vanilla ES on CheetahRun, every algorithm for one iteration on PointMass (final (x, y)) and
   CartpoleBalance (the action characterization), a run stopped and resumed equal to the run
@@ -307,6 +312,210 @@ def test_the_final_x_y_of_the_point_mass_is_where_mujoco_puts_it():
 @pytest.mark.slow
 def test_the_final_x_of_the_cheetah_is_where_mujoco_puts_its_torso():
     check_descriptor_against_mujoco("CheetahRun", "torso", [0])
+
+
+# -- the foot-contact descriptor ------------------------------------------------------------------
+
+
+def contacts(pairs: list[tuple[int, int, float]]):
+    """MJX's contact fields as ``feet_in_contact`` reads them: geom ids (n, 2) and ``dist`` (n,)."""
+    import types
+
+    return types.SimpleNamespace(geom=jnp.asarray([(a, b) for a, b, _ in pairs], jnp.int32).reshape(-1, 2),
+                                 dist=jnp.asarray([d for _, _, d in pairs], jnp.float32))
+
+
+def test_a_foot_touches_the_floor_when_a_contact_of_its_geoms_with_the_floor_has_no_gap():
+    floor = 0
+    geoms = np.array([[3, -1], [5, 6]], np.int32)  # foot 0: geom 3; foot 1: geoms 5 and 6 (padded with -1)
+    cases = [
+        ([(0, 3, -0.01)], [1, 0]),  # floor first, penetrating
+        ([(3, 0, 0.0)], [1, 0]),  # floor second; touching at exactly 0 counts (QDax's dist <= 0)
+        ([(0, 3, 0.002)], [0, 0]),  # a gap: no contact
+        ([(6, 0, -0.1), (0, 3, 0.5)], [0, 1]),  # the second foot's second geom
+        ([(3, 5, -0.2)], [0, 0]),  # foot on foot, not on the floor
+        ([(0, 4, -0.2), (0, -1, -0.3)], [0, 0]),  # another geom; the padding's -1 never matches
+        ([(0, 5, -0.01), (0, 3, -0.02), (2, 6, -0.3)], [1, 1]),
+        ([], [0, 0]),  # a model without contacts
+    ]
+    for pairs, expected in cases:
+        found = playground.feet_in_contact(contacts(pairs), geoms, floor)
+        assert found.dtype == jnp.float32 and found.tolist() == expected, (pairs, found)
+
+
+@pytest.mark.parametrize(("name", "feet", "floor"), [
+    ("WalkerWalk", [["left_foot"], ["right_foot"]], "floor"),
+    ("CheetahRun", [["bfoot"], ["ffoot"]], "ground"),
+    ("HopperHop", [["foot"]], "floor"),
+    ("HumanoidRun", [["left_left_foot", "right_left_foot"], ["left_right_foot", "right_right_foot"]], "floor"),
+])
+def test_each_foot_is_the_geoms_of_its_body_and_the_descriptor_is_a_share_in_0_1(name, feet, floor):
+    env = task(name, behavior="feet_contact")
+    model = env.unwrapped.mj_model
+    table, floor_id = env._feet
+    assert [sorted(model.geom(int(g)).name for g in row if g >= 0) for row in table] == [sorted(f) for f in feet]
+    assert model.geom(floor_id).name == floor and model.geom_type[floor_id] == mujoco.mjtGeom.mjGEOM_PLANE
+    spec = envs.task_spec(env)
+    count = len(feet)
+    assert spec.behavior == "feet_contact" and spec.insert_threshold == 0.05 and spec.reward_floor == 0.0
+    assert spec.descriptor_bounds == ((0.0,) * count, (1.0,) * count)
+    assert spec.qd_grid == ((20, 20) if count == 2 else (50,))
+
+
+def test_the_share_is_the_running_mean_of_the_steps_contacts_and_starts_at_zero(monkeypatch):
+    """``feet_step`` against NumPy's cumulative mean, on a 0/1 contact sequence standing in for MJX's."""
+    env = task("WalkerWalk", behavior="feet_contact")
+    monkeypatch.setattr(env, "feet_contacts", lambda data: jnp.asarray(data, jnp.float32))
+    sequence = np.array([[1, 0], [1, 1], [0, 0], [0, 1], [1, 1], [0, 0], [1, 0]], np.float32)
+    info = {"feet_contact_steps": jnp.zeros(2), "feet_control_steps": jnp.zeros(())}
+    shares = []
+    for contact in sequence:
+        info = env.feet_step(info, contact)
+        shares.append(np.asarray(info["descriptor"]))
+    reference = np.cumsum(sequence, 0) / np.arange(1, len(sequence) + 1)[:, None]
+    np.testing.assert_allclose(np.stack(shares), reference, rtol=1e-6)
+    np.testing.assert_allclose(shares[-1], [4 / 7, 3 / 7], rtol=1e-6)  # by hand: left 4 of 7 steps, right 3
+
+
+def test_feet_contact_is_refused_in_one_line_where_the_env_has_no_feet():
+    cases = [
+        (dict(env="playground/PointMass"), r"invalid for playground/PointMass .*; its behaviours: 'final_state', "
+                                           r"'action'$"),
+        (dict(env="playground/CartpoleBalance"), r"invalid for playground/CartpoleBalance .*; its behaviours: "
+                                                 r"'action'$"),
+        (dict(env="antwall"), r"^Config.behavior = 'feet_contact' is invalid for 'antwall': it is for the Playground "
+                              r"envs whose robot has feet \(playground/CheetahRun, .*playground/WalkerWalk\); "
+                              r"antwall's behaviours: 'final_state', 'action'$"),
+    ]
+    for fields, pattern in cases:
+        with pytest.raises(ValueError, match=pattern) as refused:
+            e.Config(behavior="feet_contact", **fields, **TINY)
+        assert "\n" not in str(refused.value)
+    message = r"^behavior = 'feet_contact' is invalid for playground/PointMass \(feet_contact: the envs whose robot"
+    with pytest.raises(ValueError, match=message):
+        envs.make("playground/PointMass", behavior="feet_contact")
+    with pytest.raises(ValueError, match=r"^behavior = 'final_state' is invalid for playground/CartpoleBalance; its"):
+        envs.make("playground/CartpoleBalance", behavior="final_state")
+    with pytest.raises(ValueError, match=r"invalid on backend 'mjx_warp' for playground/WalkerWalk: .*use backend"):
+        envs.make("playground/WalkerWalk", behavior="feet_contact", backend="mjx_warp", allow_cpu=True)
+    # An unknown name keeps its "did you mean" (train's), and an env object must compute the shares itself.
+    assert e.Config(env="playground/WalkerWlak", behavior="feet_contact", **TINY).behavior == "feet_contact"
+    with pytest.raises(ValueError, match=r"^Config.behavior = 'feet_contact' is invalid for this env: .*"
+                                         r"\(env.behavior is 'final_state'\)"):
+        e.train(e.Config(env="my_cheetah", behavior="feet_contact", **TINY), env=task("CheetahRun"))
+
+
+@pytest.mark.slow
+def test_the_cheetahs_contact_shares_are_mujocos_own_contacts_averaged():
+    """After each step of a rollout, the shares are the running mean of MuJoCo's own collision
+    detection (``mujoco.mj_forward`` on a ``MjData`` of the env's ``MjModel``, no MJX): a foot
+    touches when MuJoCo reports a contact of one of its geoms with the floor at ``dist <= 0``. As
+    in :func:`check_descriptor_against_mujoco`, the contacts after a step are those of the ``qpos``
+    its one physics substep started from (CheetahRun: ``sim_dt == ctrl_dt``)."""
+    env = task("CheetahRun", behavior="feet_contact")
+    config = env.unwrapped._config
+    assert config.sim_dt == config.ctrl_dt, "one physics substep per control step"
+    steps = 40
+    first, states = rollout(env, steps)
+    assert np.asarray(first.info["descriptor"]).tolist() == [0.0, 0.0]  # a reset starts the shares afresh
+    assert np.asarray(first.info["feet_control_steps"]) == 0.0
+    shares = np.asarray(states.info["descriptor"])
+    qpos = np.concatenate([np.asarray(first.pipeline_state.qpos)[None], np.asarray(states.pipeline_state.qpos)])
+    model = env.unwrapped.mj_model
+    table, floor = env._feet
+    data = mujoco.MjData(model)
+    reference = np.zeros((steps, len(table)))
+    for t in range(steps):
+        data.qpos[:] = qpos[t]
+        mujoco.mj_forward(model, data)
+        for c in data.contact[: data.ncon]:
+            pair = {int(c.geom1), int(c.geom2)}
+            for foot, geoms in enumerate(table):
+                if floor in pair and pair & set(int(g) for g in geoms if g >= 0) and c.dist <= 0:
+                    reference[t, foot] = 1.0
+    assert 0 < reference.sum() < reference.size, "some steps on the floor and some off: not two constants"
+    np.testing.assert_allclose(shares, np.cumsum(reference, 0) / np.arange(1, steps + 1)[:, None], atol=1e-6)
+    assert np.asarray(states.info["feet_control_steps"])[-1] == steps
+
+
+@pytest.mark.slow
+@pytest.mark.ci
+def test_edocs_trains_walker_walk_by_its_feet_contacts():
+    result = trained("WalkerWalk", "edocs", behavior="feet_contact")
+    assert result.config.behavior == "feet_contact" and result.config.insert_threshold == 0.05
+    valid = np.asarray(result.archive.valid)
+    descriptors = np.asarray(result.archive.descriptors)[valid]
+    assert descriptors.shape[1] == 2 and np.all((descriptors >= 0) & (descriptors <= 1))
+    # Shares of a 6-step episode: whole sixths.
+    np.testing.assert_allclose(descriptors * 6, np.round(descriptors * 6), atol=1e-5)
+    m = result.metrics
+    assert np.all(np.isfinite(m["coverage"])) and np.all(np.isfinite(m["qd_score"]))
+    assert np.all(m["coverage"] > 0)
+
+
+# -- the archive plot of 1-D descriptors -----------------------------------------------------------
+
+
+@pytest.mark.parametrize(("name", "behavior", "label"), [
+    ("CheetahRun", None, "behaviour (final x)"),
+    ("HopperHop", "feet_contact", "behaviour (contact share of foot)"),
+])
+def test_a_1d_archive_is_drawn_as_its_descriptor_against_the_reward(name, behavior, label):
+    import types
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from edocs_jax import report
+
+    env = task(name, **({"behavior": behavior} if behavior else {}))
+    (low,), (high,) = env.descriptor_bounds
+    descriptors = np.array([[low], [0.25 * high], [high], [0.5 * high], [0.1 * high]], np.float32)
+    rewards = np.array([3.0, 1.0, 2.0, 9.0, 5.0])
+    valid = np.array([True, True, True, True, False])  # the last slot is empty: not drawn
+    archive = types.SimpleNamespace(valid=valid, descriptors=descriptors, rewards=rewards)
+    fig = report.archive_figure(archive, env)
+    ax = fig.axes[0]
+    points, ring = ax.collections[-2], ax.collections[-1]
+    np.testing.assert_allclose(points.get_offsets(), np.stack([descriptors[valid, 0], rewards[valid]], 1))
+    np.testing.assert_allclose(ring.get_offsets(), [[0.5 * high, 9.0]])  # the best policy
+    pad = 0.05 * (high - low)
+    np.testing.assert_allclose(ax.get_xlim(), (low - pad, high + pad))  # the bounds, with room for their markers
+    y0, y1 = ax.get_ylim()
+    assert y0 < 1.0 and y1 > 9.0  # every reward inside
+    assert ax.get_xlabel() == label and ax.get_ylabel() == "episode reward"
+    assert ax.get_title() == "archive: 4 policies in the archive"
+    assert (any(line.get_label() == "origin" for line in ax.get_lines())) == (behavior is None)
+    assert report.plot_archive(archive, env).startswith(b"\x89PNG")
+    plt.close("all")
+
+
+def test_a_2d_feet_contact_archive_is_framed_by_the_unit_square():
+    import types
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from edocs_jax import report
+
+    env = task("WalkerWalk", behavior="feet_contact")
+    descriptors = np.array([[0.0, 1.0], [0.5, 0.5], [1.0, 0.0]], np.float32)
+    archive = types.SimpleNamespace(valid=np.ones(3, bool), descriptors=descriptors, rewards=np.array([1.0, 2.0, 0.5]))
+    fig = report.archive_figure(archive, env)
+    ax = fig.axes[0]
+    np.testing.assert_allclose(ax.collections[-2].get_offsets(), descriptors)
+    (frame,) = ax.patches
+    assert frame.get_label() == "descriptor bounds" and (frame.get_x(), frame.get_y()) == (0.0, 0.0)
+    assert (frame.get_width(), frame.get_height()) == (1.0, 1.0)
+    np.testing.assert_allclose([*ax.get_xlim(), *ax.get_ylim()], [-0.05, 1.05, -0.05, 1.05])
+    assert ax.get_xlabel() == "behaviour 1 (contact share of left_foot)"
+    assert ax.get_ylabel() == "behaviour 2 (contact share of right_foot)"
+    assert not any(line.get_label() == "origin" for line in ax.get_lines())  # shares have no start point
+    plt.close("all")
 
 
 # -- training -----------------------------------------------------------------------------------
