@@ -24,7 +24,16 @@ Suite, locomotion robots of the MuJoCo Menagerie (Go1, Spot, G1, H1, ...) and ma
   built and runs with the action characterization (paper §4.3), whose insertion threshold is the
   paper tasks' 0.05 RMS per action. The position is MJX's ``Data.xpos`` after the step, as the
   paper's Brax tasks read theirs (``pipeline_state.x``): MuJoCo computes it from the ``qpos`` its
-  last physics substep started from, one ``sim_dt`` before the step's end.
+  last physics substep started from, one ``sim_dt`` before the step's end;
+- where the robot has feet (:data:`FEET`: the walker's, cheetah's, hopper's and humanoid's),
+  ``behavior="feet_contact"`` (``Config(env="playground/WalkerWalk", behavior="feet_contact")``,
+  or ``make(..., behavior="feet_contact")``) makes the descriptor a gait's instead, as QDax's
+  ``feet_contact`` tasks: per foot, the share of the episode's control steps after which the foot
+  touches the floor (:meth:`PlaygroundTask.feet_step`), accumulated in ``State.info`` and reset
+  with the episode; bounds [0, 1] per foot, a 20 x 20 grid for two feet (50 cells for the
+  hopper's one) and an insertion threshold of :data:`FEET_THRESHOLD` (0.05, a twentieth of a
+  share's range, as the arenas' threshold is of theirs). MJX-JAX only; elsewhere refused in one
+  line naming the env's valid behaviours (:func:`behaviors`).
 
 Refused in one line (``ValueError`` / ``RuntimeError``), never with a traceback of Playground's:
 an unknown name (with the closest names), an env whose MuJoCo Menagerie assets are missing (where
