@@ -16,7 +16,8 @@
   descriptor's body where the descriptor says;
 - the foot-contact descriptor (``behavior="feet_contact"``): the contact test on constructed
   contacts, the running share against NumPy's cumulative mean, each foot's geoms by name, the
-  shares of a CheetahRun rollout against MuJoCo's own collision detection (slow), the refusals,
+  shares of CheetahRun and WalkerWalk rollouts against MuJoCo's own collision detection (slow),
+  the refusals,
   and a tiny EDO-CS run on WalkerWalk (slow, CI) whose archive lies in [0, 1]^2;
 - the archive plot of 1-D descriptors (final x, a hopper's contact share) against the reward;
 - training (slow: an MJX program compiles for a minute or more on a 2-core CPU): EDO-CS and
@@ -405,33 +406,57 @@ def test_feet_contact_is_refused_in_one_line_where_the_env_has_no_feet():
         e.train(e.Config(env="my_cheetah", behavior="feet_contact", **TINY), env=task("CheetahRun"))
 
 
+def last_substep_starts(env: playground.PlaygroundTask, steps: int, seed: int = 0):
+    """A rollout of random actions, as :func:`rollout`, and for each step the ``qpos`` its last
+    physics substep started from: the previous step's data stepped ``n_substeps - 1`` substeps
+    by Playground's own ``mjx_env.step`` (the previous step's ``qpos`` itself for one substep)."""
+    from mujoco_playground._src import mjx_env
+
+    inner = env.unwrapped
+    substeps = int(inner.n_substeps)
+
+    @jax.jit
+    def run(key):
+        reset_key, action_key = jax.random.split(key)
+        actions = jax.random.uniform(action_key, (steps, env.action_size), minval=-1.0, maxval=1.0)
+
+        def body(state, action):
+            start = mjx_env.step(inner.mjx_model, state.pipeline_state, action, substeps - 1).qpos
+            nxt = env.step(state, action)
+            return nxt, (nxt, start)
+
+        first = env.reset(reset_key)
+        return first, *jax.lax.scan(body, first, actions)[1]
+
+    return run(jax.random.key(seed))
+
+
 @pytest.mark.slow
-def test_the_cheetahs_contact_shares_are_mujocos_own_contacts_averaged():
+@pytest.mark.parametrize("name", ["CheetahRun", "WalkerWalk"])
+def test_the_contact_shares_are_mujocos_own_contacts_averaged(name):
     """After each step of a rollout, the shares are the running mean of MuJoCo's own collision
     detection (``mujoco.mj_forward`` on a ``MjData`` of the env's ``MjModel``, no MJX): a foot
     touches when MuJoCo reports a contact of one of its geoms with the floor at ``dist <= 0``. As
-    in :func:`check_descriptor_against_mujoco`, the contacts after a step are those of the ``qpos``
-    its one physics substep started from (CheetahRun: ``sim_dt == ctrl_dt``)."""
-    env = task("CheetahRun", behavior="feet_contact")
-    config = env.unwrapped._config
-    assert config.sim_dt == config.ctrl_dt, "one physics substep per control step"
+    the descriptor's position (:func:`check_descriptor_against_mujoco`), MJX's contacts after a
+    step are those of the ``qpos`` its last physics substep started from (CheetahRun: one
+    substep a step; WalkerWalk: ten)."""
+    env = task(name, behavior="feet_contact")
     steps = 40
-    first, states = rollout(env, steps)
+    first, states, starts = last_substep_starts(env, steps)
     assert np.asarray(first.info["descriptor"]).tolist() == [0.0, 0.0]  # a reset starts the shares afresh
     assert np.asarray(first.info["feet_control_steps"]) == 0.0
     shares = np.asarray(states.info["descriptor"])
-    qpos = np.concatenate([np.asarray(first.pipeline_state.qpos)[None], np.asarray(states.pipeline_state.qpos)])
     model = env.unwrapped.mj_model
     table, floor = env._feet
     data = mujoco.MjData(model)
     reference = np.zeros((steps, len(table)))
     for t in range(steps):
-        data.qpos[:] = qpos[t]
+        data.qpos[:] = np.asarray(starts[t], np.float64)
         mujoco.mj_forward(model, data)
         for c in data.contact[: data.ncon]:
             pair = {int(c.geom1), int(c.geom2)}
             for foot, geoms in enumerate(table):
-                if floor in pair and pair & set(int(g) for g in geoms if g >= 0) and c.dist <= 0:
+                if floor in pair and pair & {int(g) for g in geoms if g >= 0} and c.dist <= 0:
                     reference[t, foot] = 1.0
     assert 0 < reference.sum() < reference.size, "some steps on the floor and some off: not two constants"
     np.testing.assert_allclose(shares, np.cumsum(reference, 0) / np.arange(1, steps + 1)[:, None], atol=1e-6)
