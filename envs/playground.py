@@ -227,6 +227,17 @@ def behavior_message(name: str, behavior: object) -> str | None:
     return f"behavior = {behavior!r} is invalid for {PREFIX}{name}{why}; its behaviours: {', '.join(map(repr, valid))}"
 
 
+def check_feet_backend(name: str, backend: str) -> None:
+    """ValueError in one line unless the foot-contact descriptor of ``name`` runs on ``backend``:
+    MJX-JAX only, whose ``Data`` holds each world's own contacts (MJX-Warp keeps one contact pool
+    for the whole batch)."""
+    if backend != "mjx":
+        raise ValueError(
+            f"behavior 'feet_contact' is invalid on backend {backend!r} for {name}: it reads MJX-JAX's per-world "
+            "Data.contact; use backend 'mjx'"
+        )
+
+
 def foot_geoms(mj_model: Any, feet: Feet) -> tuple[np.ndarray, int]:
     """The geom ids of each foot of ``feet`` (feet x most geoms of a foot, padded with -1) and the
     floor's geom id, in ``mj_model``; ValueError naming a foot without geoms."""
@@ -426,12 +437,7 @@ class PlaygroundTask:
         self._feet: tuple[np.ndarray, int] | None = None
         self.behavior = behavior or ("final_state" if self.descriptor is not None else "action")
         if self.behavior == FEET_CONTACT:
-            if backend != "mjx":
-                # MJX-Warp keeps one contact pool for the whole batch (Data.contact is not per world).
-                raise ValueError(
-                    f"behavior 'feet_contact' is invalid on backend {backend!r} for {self.name}: it reads MJX-JAX's "
-                    "per-world Data.contact; use backend 'mjx'"
-                )
+            check_feet_backend(self.name, backend)
             feet = FEET[name]
             self._feet = foot_geoms(env.mj_model, feet)
             count = len(feet.bodies)
@@ -619,11 +625,8 @@ def make(
         warp.check_warp(allow_cpu)
         sized = load(bare, IMPLS["mjx"], overrides)  # MJX-JAX allocates every candidate: it sizes Warp's pool
         overrides = {**warp_capacity(sized, max_worlds), **overrides}
-    if behavior == FEET_CONTACT and backend != "mjx":
-        raise ValueError(
-            f"behavior 'feet_contact' is invalid on backend {backend!r} for {name}: it reads MJX-JAX's per-world "
-            "Data.contact; use backend 'mjx'"
-        )
+    if behavior == FEET_CONTACT:
+        check_feet_backend(name, backend)  # before Playground builds the env: the refusal comes at once
     task = PlaygroundTask(load(bare, IMPLS[backend], overrides), bare, backend, behavior)
     if verbose and task.descriptor_note is not None:
         print(task.descriptor_note, file=sys.stderr, flush=True)
