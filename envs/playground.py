@@ -258,9 +258,11 @@ def feet_in_contact(contact: Any, geoms: np.ndarray, floor: int) -> jax.Array:
     """Per foot, 1.0 if any of its ``geoms`` (a row of :func:`foot_geoms`' table) touches the
     ``floor`` geom in MJX's ``contact`` (``Data.contact``), else 0.0.
 
-    A contact touches when its ``dist`` is <= 0 (no gap; negative: penetration), QDax's and
-    Brax's test. MJX-JAX's contact arrays hold every candidate pair of the model, touching or
-    not, with ``geom`` (n, 2) their geom ids in either order: the test reads all of them.
+    A contact touches when its ``dist`` is <= 0 (no gap; negative: penetration), QDax's test.
+    MJX-JAX's contact arrays hold every candidate pair of the model, touching or not, with
+    ``geom`` (n, 2) their geom ids in either order: the test reads all of them. A model's
+    ``max_geom_pairs`` (the walker's 4, the hopper's 2) culls no floor pair: MJX 3.17's broad
+    phase skips planes (``collision_driver._GEOM_NO_BROADPHASE``).
     """
     geom = jnp.asarray(contact.geom).reshape(-1, 2)
     first, second = geom[:, 0], geom[:, 1]
