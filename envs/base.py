@@ -36,6 +36,8 @@ keeps the contract can be trained on.
   which a policy's final position counts as the goal reached; every iteration then reports
   ``reached_goal``, whether the archive's highest-reward policy ends that close.
 - ``draw(ax)``: draws the task (walls, goal) onto a matplotlib axis under the archive plot.
+- ``descriptor_names`` (tuple of str, one per descriptor dimension): what each dimension is
+  ("final x", "contact share of left_foot"), for the archive plot's axis labels.
 """
 
 from __future__ import annotations
