@@ -16,17 +16,15 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
-import math
-import os
-from collections.abc import Callable, Collection
 from typing import Any
 
 import numpy as np
 
 from edocs_jax import envs, presets
 from edocs_jax.clustering import CLUSTERINGS
-from edocs_jax.envs import playground
-from edocs_jax.envs.base import ALL_BEHAVIORS, BEHAVIORS, FEET_CONTACT, PHYSICS_BACKENDS
+from edocs_jax.envs import playground_tasks
+from edocs_jax.envs.base import ALL_BEHAVIORS, FEET_CONTACT, PHYSICS_BACKENDS
+from edocs_jax.fields import FLAG, PATH, POSITIVE, Valid, field, integer, number, one_of, tuple_of
 from edocs_jax.registry import ALGORITHMS
 from edocs_jax.strategies import OPTIMIZERS
 
@@ -38,75 +36,6 @@ ABLATIONS: dict[str, Any] = {"fixed_lambda": None, "clustering": "kmeans"}
 clusterings), each with its value when unset; an algorithm names those it honours
 (``Algorithm.ablations``), and a Config that sets another for it is refused."""
 
-
-# -- the valid values of each field ---------------------------------------------------------
-
-
-@dataclasses.dataclass(frozen=True)
-class Valid:
-    """The values a field takes: those ``ok`` accepts, said as ``what`` ("an integer >= 1"; a
-    callable where choices are read only when a value is refused) and as ``many`` in a tuple;
-    ``none``: None is valid too, and means this ("": no gloss)."""
-
-    ok: Callable[[Any], bool]
-    what: str | Callable[[], str]
-    many: str = ""
-    none: str | None = None
-
-    def accepts(self, value: Any) -> bool:
-        return (value is None and self.none is not None) or self.ok(value)
-
-    def message(self) -> str:
-        what = self.what() if callable(self.what) else self.what
-        none = "" if self.none is None else f"None ({self.none}) or " if self.none else "None or "
-        return f"must be {none}{what}"
-
-    def or_none(self, meaning: str = "") -> Valid:
-        return dataclasses.replace(self, none=meaning)
-
-
-def _is_real(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def integer(low: int, below: int | None = None) -> Valid:
-    """An integer >= ``low`` (and < ``below``, shown as 2**n where it is a power of two)."""
-    shown = below if below is None or below & (below - 1) else f"2**{below.bit_length() - 1}"
-    bound = f">= {low}" if below is None else f"in [{low}, {shown})"
-    ok = lambda v: isinstance(v, int) and not isinstance(v, bool) and low <= v < (below or math.inf)  # noqa: E731
-    return Valid(ok, f"an integer {bound}", f"integers {bound}")
-
-
-def number(low: float, high: float | None = None, *, above: bool = False) -> Valid:
-    """A number in [``low``, ``high``], or a finite one >= ``low`` (> ``low`` with ``above``)."""
-    if high is not None:
-        bound = f"in [{low:g}, {high:g}]"
-        return Valid(lambda v: _is_real(v) and low <= v <= high, f"a number {bound}", f"numbers {bound}")
-    bound = f"{'>' if above else '>='} {low:g}"
-    ok = lambda v: _is_real(v) and (v > low if above else v >= low)  # noqa: E731
-    return Valid(ok, f"a finite number {bound}", f"finite numbers {bound}")
-
-
-def one_of(choices: Collection[str], *, quote: bool = True, sort: bool = False) -> Valid:
-    """A name among ``choices``, read when checked (a registry may grow)."""
-    shown = lambda: ", ".join((repr if quote else str)(c) for c in (sorted(choices) if sort else choices))  # noqa: E731
-    return Valid(lambda v: isinstance(v, str) and v in choices, lambda: f"one of {shown()}")
-
-
-def tuple_of(item: Valid, *, empty: bool) -> Valid:
-    """A tuple of ``item``'s values, possibly ``empty``."""
-    what = f"a tuple of {item.many} (possibly empty)" if empty else f"a non-empty tuple of {item.many}"
-    return Valid(lambda v: isinstance(v, tuple) and (empty or len(v) > 0) and all(map(item.ok, v)), what)
-
-
-POSITIVE = integer(1)
-FLAG = Valid(lambda v: isinstance(v, bool), "True or False")
-PATH = Valid(lambda v: isinstance(v, (str, os.PathLike)) and bool(os.fspath(v)), "a non-empty path", none="")
-
-
-def field(default: Any, valid: Valid) -> Any:
-    """A Config field: its default, and its valid values (the field's ``valid`` metadata)."""
-    return dataclasses.field(default=default, metadata={"valid": valid})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -213,7 +142,7 @@ class Config:
     behavior: str | None = field(None, one_of(ALL_BEHAVIORS).or_none("the env's"))
     """Behaviour characterization: "final_state" or "action", or "feet_contact" (per foot, the share
     of the episode's control steps on the floor) for the Playground envs whose robot has feet
-    (``edocs_jax.envs.playground.FEET``: walker, cheetah, hopper, humanoid), which then takes its
+    (``edocs_jax.envs.playground_tasks.FEET``: walker, cheetah, hopper, humanoid), which then takes its
     insertion threshold (0.05) and [0, 1] bounds from the descriptor; None: the env's default."""
     behavior_states: int = field(20, POSITIVE)
     """States that the action-based characterization reads (§4.3: 20)."""
@@ -385,23 +314,12 @@ def checkpoints_fall_on_chunk_ends(config: Config) -> None:
 
 
 def behavior_fits_the_env(config: Config) -> None:
-    """``"feet_contact"`` only for a Playground env with feet (:data:`edocs_jax.envs.playground.FEET`).
-
-    Checked here for a registered name; a name that is not one (an unknown Playground name, which
-    ``train`` refuses with the closest names, or the label of a user's env object) is left to
-    ``train``, which checks the env itself (:func:`edocs_jax.program.resolve`)."""
-    if config.behavior != FEET_CONTACT:
-        return
-    if playground.is_playground(config.env):
-        bare = config.env[len(playground.PREFIX):]
-        message = playground.behavior_message(bare, FEET_CONTACT) if bare in playground.ALL_ENVS else None
+    """``"feet_contact"`` only for a Playground env with feet (``edocs_jax.envs.playground_tasks.FEET``);
+    an unknown name is left to ``train``, which names the closest ones and checks the env itself."""
+    if config.behavior == FEET_CONTACT:
+        message = playground_tasks.feet_contact_message(config.env, registered=config.env in envs.names())
         if message is not None:
             raise ValueError(f"Config.{message}")
-    elif config.env in envs.names():
-        raise ValueError(
-            f"Config.behavior = 'feet_contact' is invalid for {config.env!r}: it is for the Playground envs whose "
-            f"robot has feet ({playground.feet_names()}); {config.env}'s behaviours: {', '.join(map(repr, BEHAVIORS))}"
-        )
 
 
 RULES = (selection_fits_the_archive, budget_is_whole_iterations, episodes_fit_the_count, ablations_fit_the_algorithm,

@@ -41,7 +41,7 @@ def test_help_lists_the_valid_names_in_plain_text(capsys):
     assert "--env {ant,ant_bwd,ant_fwd,ant_fwdbwd,antwall,four_peaks" in text.replace("\n", "")
     assert "--algo {cvt_es,dvd_es,edo_dos_det" in text
     assert "--clustering {kmeans,ward,spectral,birch}" in text
-    assert "--behavior {None,final_state,action}" in text
+    assert "--behavior {None,final_state,action,feet_contact}" in text
     assert "--compare {auto,none," in text
     assert "STR " not in text.split("--env")[1][:20]
     assert "`" not in text and ":data:" not in text and "\n- " not in text  # no reST markup or broken bullets

@@ -170,7 +170,7 @@ def _choices() -> dict[str, tuple[str, ...]]:
         "env": envs.names(),
         "algo": tuple(sorted(ALGORITHMS)),
         "clustering": config_lib.CLUSTERINGS,
-        "behavior": envs.BEHAVIORS,
+        "behavior": envs.ALL_BEHAVIORS,
         "fitness_shaping": config_lib.SHAPINGS,
         "optimizer": config_lib.OPTIMIZERS,
         "budget_per": config_lib.BUDGETS,
