@@ -13,7 +13,7 @@ import importlib
 from collections.abc import Callable
 from typing import Any
 
-from edocs_jax.envs import playground, quiet
+from edocs_jax.envs import playground, playground_tasks, quiet
 from edocs_jax.envs.base import (
     ALL_BEHAVIORS,
     BEHAVIORS,
@@ -59,30 +59,30 @@ def register(name: str, factory: str | Callable[..., Any]) -> None:
 
 def names() -> tuple[str, ...]:
     """The registered env names, sorted, then Playground's as ``playground/<Name>`` when it is installed."""
-    return tuple(sorted(_REGISTRY)) + playground.names()
+    return tuple(sorted(_REGISTRY)) + playground_tasks.names()
 
 
 def check_name(name: str) -> None:
     """Raises ``ValueError`` listing the known names when ``name`` is not registered (for a
     ``playground/<Name>``: the closest Playground names, or how to install Playground)."""
-    if playground.is_playground(name):
-        playground.check_name(name)
+    if playground_tasks.is_playground(name):
+        playground_tasks.check_name(name)
     elif name not in _REGISTRY:
         # Playground's 54 names are left out of the list (one line stays readable) and named by
         # their form; a name spelt as Playground spells its own (CamelCase, or a near miss of the
         # prefix) gets the closest of them.
-        hint = f"; Playground's envs are named {playground.PREFIX}<Name> (envs.names() lists them)"
+        hint = f"; Playground's envs are named {playground_tasks.PREFIX}<Name> (envs.names() lists them)"
         bare = name.split("/")[-1] if isinstance(name, str) else ""
-        close = playground.closest(bare) if bare != bare.lower() or "/" in str(name) else []
+        close = playground_tasks.closest(bare) if bare != bare.lower() or "/" in str(name) else []
         if close:
-            hint = f"; did you mean {' or '.join(repr(playground.PREFIX + c) for c in close)}?"
+            hint = f"; did you mean {' or '.join(repr(playground_tasks.PREFIX + c) for c in close)}?"
         raise ValueError(f"unknown env {name!r}; known envs: {', '.join(sorted(_REGISTRY))}{hint}")
 
 
 # The tasks simulated by a physics engine, which take ``backend=`` (the point masses do not).
 PHYSICS_TASKS = frozenset(
     name for name, factory in _REGISTRY.items() if not factory.startswith("edocs_jax.envs.point:")
-) | frozenset(playground.names())
+) | frozenset(playground_tasks.names())
 
 
 def default_backend() -> str:
@@ -105,7 +105,7 @@ def make(name: str, **options: Any) -> Any:
     :func:`edocs_jax.envs.playground.make` (``config_overrides``: Playground's config keys).
     """
     check_name(name)
-    if playground.is_playground(name):  # its own backends: Playground's impl="jax" or "warp"
+    if playground_tasks.is_playground(name):  # its own backends: Playground's impl="jax" or "warp"
         return playground.make(name, **options)
     if options.get("backend") == WARP_BACKEND:
         from edocs_jax.envs import warp

@@ -14,26 +14,17 @@ Suite, locomotion robots of the MuJoCo Menagerie (Go1, Spot, G1, H1, ...) and ma
 - the physics implementation follows the run's backend: ``"mjx"`` (MJX-JAX) sets Playground's
   ``impl="jax"``, ``"mjx_warp"`` its ``impl="warp"`` (Playground's default; NVIDIA GPUs, see
   :mod:`edocs_jax.envs.warp`), with the contact pool sized for the run's batch;
-- the behaviour descriptor is the env family's final state (:data:`DESCRIPTORS`): the final
-  (x, y) of the body for the point mass, swimmer, fish and humanoid and of the floating base for
-  the locomotion robots, the final x of the torso for the planar cheetah, walker and hopper. Its
-  bounds are the arena's floor, or the distance the task's target speed covers in one episode of
-  the env's config, so that coverage and QD-score are defined (not for the Menagerie robots, whose
-  rewards have no stated floor). Every other env (cartpole, acrobot, pendulum, finger,
-  ball-in-cup, manipulation) has no stated final-state descriptor: it says so in one line when
-  built and runs with the action characterization (paper §4.3), whose insertion threshold is the
-  paper tasks' 0.05 RMS per action. The position is MJX's ``Data.xpos`` after the step, as the
-  paper's Brax tasks read theirs (``pipeline_state.x``): MuJoCo computes it from the ``qpos`` its
-  last physics substep started from, one ``sim_dt`` before the step's end;
-- where the robot has feet (:data:`FEET`: the walker's, cheetah's, hopper's and humanoid's),
-  ``behavior="feet_contact"`` (``Config(env="playground/WalkerWalk", behavior="feet_contact")``,
-  or ``make(..., behavior="feet_contact")``) makes the descriptor a gait's instead, as QDax's
-  ``feet_contact`` tasks: per foot, the share of the episode's control steps after which the foot
-  touches the floor (:meth:`PlaygroundTask.feet_step`), accumulated in ``State.info`` and reset
-  with the episode; bounds [0, 1] per foot, a 20 x 20 grid for two feet (50 cells for the
-  hopper's one) and an insertion threshold of :data:`FEET_THRESHOLD` (0.05, a twentieth of a
-  share's range, as the arenas' threshold is of theirs). MJX-JAX only; elsewhere refused in one
-  line naming the env's valid behaviours (:func:`behaviors`).
+- the behaviour descriptor is the env family's final state (:data:`DESCRIPTORS`, in
+  :mod:`edocs_jax.envs.playground_tasks` with its bounds and why): a body's final (x, y), or final
+  x for the planar cheetah, walker and hopper; every other env says so in one line when built and
+  runs with the action characterization (paper §4.3). The position is MJX's ``Data.xpos`` after
+  the step, as the paper's Brax tasks read theirs (``pipeline_state.x``): MuJoCo computes it from
+  the ``qpos`` its last physics substep started from, one ``sim_dt`` before the step's end;
+- where the robot has feet (:data:`FEET`), ``behavior="feet_contact"`` makes the descriptor a
+  gait's, as QDax's ``feet_contact`` tasks: per foot, the share of the episode's control steps
+  after which the foot touches the floor (:meth:`PlaygroundTask.feet_step`), accumulated in
+  ``State.info`` and reset with the episode; MJX-JAX only, elsewhere refused in one line naming
+  the env's valid behaviours.
 
 Refused in one line (``ValueError`` / ``RuntimeError``), never with a traceback of Playground's:
 an unknown name (with the closest names), an env whose MuJoCo Menagerie assets are missing (where
@@ -48,8 +39,6 @@ renderer draws a rollout of the task's states (:meth:`PlaygroundTask.render`).
 
 from __future__ import annotations
 
-import difflib
-import importlib.util
 import math
 import sys
 from pathlib import Path
@@ -62,7 +51,6 @@ import numpy as np
 from edocs_jax.envs.base import FEET_CONTACT, WARP_BACKEND
 from edocs_jax.envs.playground_tasks import (
     ACTION_STATES,
-    ALL_ENVS,
     DESCRIPTORS,
     FEET,
     FEET_KEYS,
@@ -74,51 +62,14 @@ from edocs_jax.envs.playground_tasks import (
     action_threshold,
     behavior_message,
     check_feet_backend,
+    check_name,
     descriptor_body,
     feet_in_contact,
     foot_geoms,
 )
 
-INSTALL_HINT = 'pip install -e ".[playground]" (playground 0.2.0)'
 BACKENDS = ("mjx", WARP_BACKEND)
 IMPLS = {"mjx": "jax", WARP_BACKEND: "warp"}
-def installed() -> bool:
-    """Whether MuJoCo Playground can be imported (without importing it)."""
-    return importlib.util.find_spec("mujoco_playground") is not None
-
-
-def is_playground(name: object) -> bool:
-    """Whether ``name`` is of the form ``playground/<Name>``."""
-    return isinstance(name, str) and name.startswith(PREFIX)
-
-
-def names() -> tuple[str, ...]:
-    """Every Playground env as ``playground/<Name>``, when Playground is installed (else none)."""
-    return tuple(PREFIX + name for name in ALL_ENVS) if installed() else ()
-
-
-def closest(bare: str, n: int = 3) -> list[str]:
-    """The Playground names closest to ``bare``, case aside (``cheetahrun`` finds ``CheetahRun``)."""
-    lower = {name.lower(): name for name in ALL_ENVS}
-    return [lower[m] for m in difflib.get_close_matches(bare.lower(), list(lower), n=n, cutoff=0.5)]
-
-
-def check_name(name: str) -> str:
-    """The Playground name of ``playground/<Name>``; ``ValueError`` in one line for an unknown one
-    (with the closest names) or when Playground is not installed."""
-    if not is_playground(name):
-        raise ValueError(f"{name!r} is not a Playground env name: write it {PREFIX}<Name>, e.g. {PREFIX}CheetahRun")
-    bare = name[len(PREFIX):]
-    if not installed():
-        raise ValueError(f"env {name!r} needs MuJoCo Playground, which is not installed: {INSTALL_HINT}")
-    if bare not in ALL_ENVS:
-        close = closest(bare)
-        hint = (f"did you mean {' or '.join(repr(PREFIX + c) for c in close)}?" if close
-                else f"Playground's {len(ALL_ENVS)} envs are listed by edocs_jax.envs.names()")
-        raise ValueError(f"unknown Playground env {name!r}; {hint}")
-    return bare
-
-
 def menagerie_path() -> Path:
     """Where Playground looks for the MuJoCo Menagerie's robot assets (inside its own install)."""
     from mujoco_playground._src import mjx_env

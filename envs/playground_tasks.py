@@ -15,6 +15,8 @@ names and descriptors reads in one place, and is known without importing Playgro
 from __future__ import annotations
 
 import dataclasses
+import difflib
+import importlib.util
 import math
 from typing import Any
 
@@ -25,6 +27,7 @@ import numpy as np
 from edocs_jax.envs.base import BEHAVIORS, FEET_CONTACT
 
 PREFIX = "playground/"
+INSTALL_HINT = 'pip install -e ".[playground]" (playground 0.2.0)'
 ACTION_RMS_THRESHOLD = 0.05  # as the paper's action tasks (edocs_jax.envs.locomotion)
 ACTION_STATES = 20
 POSITION_THRESHOLD = 0.5  # metres, as the paper's final-(x, y) tasks
@@ -267,3 +270,40 @@ def descriptor_body(mj_model: Any, descriptor: Descriptor) -> int:
 def action_threshold(action_size: int, states: int = ACTION_STATES) -> float:
     """The action characterization's insertion threshold: 0.05 RMS per action over ``states`` states."""
     return ACTION_RMS_THRESHOLD * math.sqrt(states * action_size)
+
+
+def installed() -> bool:
+    """Whether MuJoCo Playground can be imported (without importing it)."""
+    return importlib.util.find_spec("mujoco_playground") is not None
+
+
+def is_playground(name: object) -> bool:
+    """Whether ``name`` is of the form ``playground/<Name>``."""
+    return isinstance(name, str) and name.startswith(PREFIX)
+
+
+def names() -> tuple[str, ...]:
+    """Every Playground env as ``playground/<Name>``, when Playground is installed (else none)."""
+    return tuple(PREFIX + name for name in ALL_ENVS) if installed() else ()
+
+
+def closest(bare: str, n: int = 3) -> list[str]:
+    """The Playground names closest to ``bare``, case aside (``cheetahrun`` finds ``CheetahRun``)."""
+    lower = {name.lower(): name for name in ALL_ENVS}
+    return [lower[m] for m in difflib.get_close_matches(bare.lower(), list(lower), n=n, cutoff=0.5)]
+
+
+def check_name(name: str) -> str:
+    """The Playground name of ``playground/<Name>``; ``ValueError`` in one line for an unknown one
+    (with the closest names) or when Playground is not installed."""
+    if not is_playground(name):
+        raise ValueError(f"{name!r} is not a Playground env name: write it {PREFIX}<Name>, e.g. {PREFIX}CheetahRun")
+    bare = name[len(PREFIX):]
+    if not installed():
+        raise ValueError(f"env {name!r} needs MuJoCo Playground, which is not installed: {INSTALL_HINT}")
+    if bare not in ALL_ENVS:
+        close = closest(bare)
+        hint = (f"did you mean {' or '.join(repr(PREFIX + c) for c in close)}?" if close
+                else f"Playground's {len(ALL_ENVS)} envs are listed by edocs_jax.envs.names()")
+        raise ValueError(f"unknown Playground env {name!r}; {hint}")
+    return bare

@@ -82,7 +82,7 @@ QUICK_ALGOS = ("edocs", "qd_rl", "nsr_es", "vanilla_es")
 def env_help() -> str:
     """``--envs``'s help: our envs by name, MuJoCo Playground's by their form (54 names would
     bury ours)."""
-    own = [name for name in envs.names() if not envs.playground.is_playground(name)]
+    own = [name for name in envs.names() if not envs.playground_tasks.is_playground(name)]
     return (f"Environment names, any of: {', '.join(own)}; or playground/<Name>, an env of MuJoCo Playground's "
             "registry (the playground extra).")
 

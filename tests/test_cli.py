@@ -48,12 +48,12 @@ def test_help_lists_the_valid_names_in_plain_text(capsys):
 
 
 def test_a_playground_env_flag_that_cannot_run_is_refused_in_playgrounds_words(capsys, monkeypatch):
-    from edocs_jax.envs import playground
+    from edocs_jax.envs import playground_tasks
 
-    monkeypatch.setattr(playground, "installed", lambda: True)
+    monkeypatch.setattr(playground_tasks, "installed", lambda: True)
     message = error_of(["--env", "playground/CheetaRun"], capsys)
     assert "--env: " in message and "playground/CheetahRun" in message and "invalid choice" not in message
-    monkeypatch.setattr(playground, "installed", lambda: False)
+    monkeypatch.setattr(playground_tasks, "installed", lambda: False)
     message = error_of(["--env=playground/CheetahRun"], capsys)
     assert "--env: " in message and 'pip install -e ".[playground]"' in message
     assert flags.env_flag_value(["--env", "a", "--seed", "1", "--env=b"]) == "b"

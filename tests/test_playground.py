@@ -49,7 +49,7 @@ from test_reliability import assert_same_run  # noqa: E402
 
 import edocs_jax as e  # noqa: E402
 from edocs_jax import envs  # noqa: E402
-from edocs_jax.envs import playground  # noqa: E402
+from edocs_jax.envs import playground, playground_tasks  # noqa: E402
 from edocs_jax.selection import ALGORITHMS  # noqa: E402
 
 UNBUILDABLE = {"ReacherEasy", "ReacherHard"}  # MjSpec.find_body, which mujoco 3.17 lacks
@@ -100,13 +100,13 @@ def task(name: str, **options) -> playground.PlaygroundTask:
 
 
 def test_the_names_are_playgrounds_registry_in_one_form(registry):
-    assert playground.ALL_ENVS == tuple(registry.ALL_ENVS)
-    assert len(playground.ALL_ENVS) == 54
+    assert playground_tasks.ALL_ENVS == tuple(registry.ALL_ENVS)
+    assert len(playground_tasks.ALL_ENVS) == 54
     listed = envs.names()
     assert {f"playground/{n}" for n in registry.ALL_ENVS} <= set(listed)
     assert "point_maze" in listed and "antwall" in listed  # ours stay listed first
     assert {f"playground/{n}" for n in registry.ALL_ENVS} <= envs.PHYSICS_TASKS
-    assert playground.MENAGERIE == set(registry.locomotion.ALL_ENVS) | set(registry.manipulation.ALL_ENVS)
+    assert playground_tasks.MENAGERIE == set(registry.locomotion.ALL_ENVS) | set(registry.manipulation.ALL_ENVS)
 
 
 @pytest.mark.parametrize(("name", "suggested"), [
@@ -132,8 +132,8 @@ def test_a_name_of_nothing_near_says_where_the_names_are():
 
 
 def test_without_playground_a_playground_name_says_how_to_install_it(monkeypatch):
-    monkeypatch.setattr(playground, "installed", lambda: False)
-    assert playground.names() == ()
+    monkeypatch.setattr(playground_tasks, "installed", lambda: False)
+    assert playground_tasks.names() == ()
     installing = r'needs MuJoCo Playground, which is not installed: pip install -e "\.\[playground\]"'
     with pytest.raises(ValueError, match=installing):
         envs.make("playground/CheetahRun")
@@ -151,8 +151,8 @@ def test_every_name_loads_or_is_refused_in_one_line_without_the_menagerie(regist
             refused[name] = str(error)
     for name, message in refused.items():
         assert "\n" not in message, (name, message)
-    assert set(refused) == set(playground.MENAGERIE) | UNBUILDABLE, sorted(refused)
-    for name in playground.MENAGERIE:
+    assert set(refused) == set(playground_tasks.MENAGERIE) | UNBUILDABLE, sorted(refused)
+    for name in playground_tasks.MENAGERIE:
         message = refused[name]
         assert message.startswith(f"playground/{name} needs the MuJoCo Menagerie's robot assets"), message
         assert str(no_menagerie) in message, message
@@ -165,7 +165,7 @@ def test_every_name_loads_or_is_refused_in_one_line_without_the_menagerie(regist
     assert "Downloading" not in capsys.readouterr().out
     for t in loaded:  # every stated descriptor names a body of its model (the others: the action characterization)
         bare = t.name.removeprefix("playground/")
-        assert t.behavior == ("final_state" if bare in playground.DESCRIPTORS else "action"), bare
+        assert t.behavior == ("final_state" if bare in playground_tasks.DESCRIPTORS else "action"), bare
 
 
 def test_a_menagerie_robot_through_train_is_refused_in_one_line(no_menagerie):
@@ -340,7 +340,7 @@ def test_a_foot_touches_the_floor_when_a_contact_of_its_geoms_with_the_floor_has
         ([], [0, 0]),  # a model without contacts
     ]
     for pairs, expected in cases:
-        found = playground.feet_in_contact(contacts(pairs), geoms, floor)
+        found = playground_tasks.feet_in_contact(contacts(pairs), geoms, floor)
         assert found.dtype == jnp.float32 and found.tolist() == expected, (pairs, found)
 
 

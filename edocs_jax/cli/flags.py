@@ -231,7 +231,7 @@ def _check_env_flag(argv: list[str]) -> None:
     from edocs_jax import envs
 
     name = env_flag_value(argv)
-    if name is not None and envs.playground.is_playground(name):
+    if name is not None and envs.playground_tasks.is_playground(name):
         try:
             envs.check_name(name)
         except ValueError as error:
