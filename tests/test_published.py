@@ -64,6 +64,7 @@ QUOTED_FIGURES: dict[str, dict[str, str]] = {
     "README.md": {
         "0.1": "PointMaze.insert_threshold (envs/point.py)",
         "0.5": "AntWall.insert_threshold, in metres (envs/antwall.py)",
+        "0.05": "the foot-contact descriptor's insertion threshold, FEET_THRESHOLD (envs/playground_tasks.py)",
     },
     "BENCHMARKS.md": {
         "240M": "the paper's AntWall budget per seed: 3 000 generations × 200 rollouts × 400 steps (§4)",
