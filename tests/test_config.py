@@ -228,3 +228,15 @@ def test_the_training_functions_say_that_they_take_a_config(function):
         call("point_maze")
     with pytest.raises(TypeError, match=rf"got dict \{{'seed': 1\}}; for a dict of fields: {function}\(Config"):
         call({"seed": 1})
+
+
+def test_ablations_are_rejected_for_algorithms_that_ignore_them():
+    with pytest.raises(ValueError, match="fixed_lambda.*does not use it"):
+        Config(algo="nsr_es", fixed_lambda=0.5)
+    with pytest.raises(ValueError, match="clustering.*does not use it"):
+        Config(algo="qd_rl", clustering="ward")
+    with pytest.raises(ValueError, match="fixed_lambda"):
+        Config(fixed_lambda=1.5)
+    with pytest.raises(ValueError, match="clustering.*kmeans"):
+        Config(clustering="dbscan")
+    Config(algo="edo_dos_det", fixed_lambda=0.0)

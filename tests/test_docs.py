@@ -114,9 +114,8 @@ def test_the_readme_keeps_its_two_commands_first():
 
 def test_every_figure_of_the_guide_sits_next_to_the_committed_file_it_comes_from():
     """The guide's own text (the README's sections it takes are checked in the README), by the
-    rule of tests/test_published.py."""
-    sys.path.insert(0, str(Path(__file__).parent))
-    from test_published import blocks, figures, names_a_committed_file
+    rule of tests/experiments/test_published.py (tests/published.py)."""
+    from tests.published import blocks, figures, names_a_committed_file
 
     found = []
     for page in sorted(DOCS.glob("*.md")):
