@@ -6,7 +6,7 @@ over a one-axis :class:`jax.sharding.Mesh` (axis ``"batch"``) by
 :func:`jax.lax.with_sharding_constraint`, and XLA's SPMD partitioner compiles one program
 that every device runs on its slice; everything else (archive, bandit, selection, the ES
 update) is replicated. Only the batch's returns, behaviors and a few sums cross devices,
-never a parameter vector (``tests/test_sharding.py`` reads the compiled program). A run
+never a parameter vector (``tests/run/test_sharding.py`` reads the compiled program). A run
 over several processes is :mod:`edocs_jax.distributed`'s (its names are importable from here
 too). ``docs/several_gpus.md`` is the user's guide: what lives where, the valid device
 counts, and multi-process runs.

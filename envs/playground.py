@@ -66,7 +66,7 @@ GRID_1D = (50,)
 
 # Playground 0.2.0's registry (mujoco_playground.registry.ALL_ENVS), in its order: listed here so
 # that names() and check_name() answer without importing Playground (about 10 s of imports);
-# tests/test_playground.py checks the list against the registry.
+# tests/interop/test_playground.py checks the list against the registry.
 DM_CONTROL = (
     "AcrobotSwingup", "AcrobotSwingupSparse", "BallInCup", "CartpoleBalance", "CartpoleBalanceSparse",
     "CartpoleSwingup", "CartpoleSwingupSparse", "CheetahRun", "FingerSpin", "FingerTurnEasy", "FingerTurnHard",

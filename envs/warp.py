@@ -22,7 +22,7 @@ What differs, and why:
 - With that single solver iteration the two implementations take different approximate
   steps (their Newton initialisations differ), so trajectories of the same policy part
   within a few steps, as two runs of a chaotic system do; with a converged solver they agree
-  to float32 rounding (``tests/test_warp.py``; the GPU bench's agreement section reports
+  to float32 rounding (``tests/envs/test_warp.py``; the GPU bench's agreement section reports
   both at the tasks' own settings).
 - MuJoCo-Warp prints a warning from inside the step whenever the solver or its line search
   stops at its iteration limit. With the tasks' few iterations (one on the Ant) that is

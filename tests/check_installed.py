@@ -21,7 +21,7 @@ import sysconfig
 import tempfile
 from pathlib import Path
 
-# The tiny budget of the tests (tests/test_cli.py's TINY_FLAGS).
+# The tiny budget of the tests (tests/run/test_cli.py's TINY_FLAGS).
 TINY_FLAGS = ["--num-generations", "60", "--generations-per-iteration", "5", "--num-pairs", "8",
               "--archive-size", "8", "--novelty-k", "3", "--num-selected", "3", "--episode-length", "20",
               "--hidden-sizes", "8", "--log-every", "2", "--quiet", "--compare", "none"]

@@ -1,5 +1,13 @@
 """Shared test set-up: CPU only, float32 as in production, compiled programs shared.
 
+The tests are a package whose folders follow the code's: ``selection/test_<algo>.py`` for each
+algorithm (``selection/test_contract.py`` for what every algorithm keeps), ``containers/``,
+``bandits/``, ``run/`` (train, driver, checkpoints, command line, devices), ``envs/``,
+``interop/`` (evosax, QDax, MuJoCo Playground) and ``experiments/``; package-wide tests sit at
+the top. Test files import no other test file: what several share is in helper modules
+(``tests/tiny.py``, ``tests/helpers.py``, ``tests/published.py`` and those of ``selection/``).
+This file, at the top, sets up every folder's session.
+
 Most of the suite's time is XLA compiling small programs, so:
 
 - XLA's CPU backend optimises less (``--xla_backend_optimization_level=1``): it compiles the

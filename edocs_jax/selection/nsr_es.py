@@ -20,7 +20,7 @@ reward alone. So the novelty weight and the agents in play are data of the state
 (:func:`run_data`), not of the program, and ``edocs_jax.train_variants`` runs Vanilla
 ES's seeds beside NSR-ES's in this one program (the one-parent runs are latency-bound, so a
 wider batch of rollouts costs little more than one). Each such Vanilla ES run equals its run
-alone (``vanilla_es``'s own program), as ``tests/test_variants.py`` checks: its agent 0 is
+alone (``vanilla_es``'s own program), as ``tests/run/test_variants.py`` checks: its agent 0 is
 Vanilla ES's one agent, updated the same way, and w = 0 leaves only the reward's ranks in
 the ES objective.
 

@@ -11,7 +11,7 @@
 
 Each side is timed whole (build, compile, warm-up, loop) and by its loop alone (the runs'
 ``loop_s``); the ratios are one program's seconds over the three runs' summed seconds, side by
-side on one device. The results must be equal (``tests/test_variants.py`` checks it on the CPU);
+side on one device. The results must be equal (``tests/run/test_variants.py`` checks it on the CPU);
 the script checks the best rewards agree within float tolerance.
 """
 

@@ -77,7 +77,7 @@ PHYSICS: dict[str, tuple[str, str]] = {
 """The paper tasks stepped on MJX-Warp, and why; every other task on MJX-JAX (``Config.backend``
 left at None, so the committed runs' configs stay as they were run). Written out rather than
 computed at import, so that a new measurement cannot change a planned run's settings unseen:
-``tests/test_paper_plan.py`` checks it equals :func:`measured_physics` of the committed files.
+``tests/experiments/test_paper_plan.py`` checks it equals :func:`measured_physics` of the committed files.
 A speed-up on physics that disagrees is not used."""
 
 

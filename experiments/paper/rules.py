@@ -14,7 +14,7 @@ and a function that reads the records. Its verdict is one of :data:`VERDICTS`:
 The least budgets were written before any run they judge finished, each with its reason in
 :data:`LEAST_BUDGETS`. The definitions the rules share (a learned mode, the spread of the
 clusters, the goal test) are functions here, each tested on synthetic records
-(``tests/test_paper_rules.py``).
+(``tests/experiments/test_paper_rules.py``).
 """
 
 from __future__ import annotations

@@ -18,7 +18,7 @@ from edocs_jax.program import resolve
 from tests.helpers import load_sweep
 
 ROOT = Path(__file__).resolve().parents[2]
-# The tiny budget of tests/test_train.py (same shapes, so the compiled programs are shared).
+# The tiny budget of tests/run/test_train.py (same shapes, so the compiled programs are shared).
 TINY_FLAGS = ["--num-generations", "60", "--generations-per-iteration", "5", "--num-pairs", "8",
               "--archive-size", "8", "--novelty-k", "3", "--num-selected", "3", "--episode-length", "20",
               "--hidden-sizes", "8", "--log-every", "2", "--quiet"]

@@ -26,8 +26,8 @@ from edocs_jax.api import train_seeds
 from edocs_jax.driver import RunInterrupted
 
 ROOT = Path(__file__).resolve().parents[2]
-# tests/test_train.py's tiny run, 4 iterations in chunks of 2, and tests/test_algorithms.py's
-# vmapped one: the same programs, loaded from the compilation cache when those ran first.
+# tests/run/test_train.py's tiny run, 4 iterations in chunks of 2, and tests/tiny.py's vmapped one
+# (tests/selection/test_contract.py): the same programs, loaded from the compilation cache when those ran first.
 TINY = dict(num_generations=60, generations_per_iteration=5, num_pairs=8, archive_size=8, novelty_k=3,
             num_selected=3, episode_length=20, hidden_sizes=(8,), log_every=2, quiet=True)
 SEEDS_TINY = dict(algo="nsr_es", num_generations=6, generations_per_iteration=1, num_selected=3, archive_size=6,

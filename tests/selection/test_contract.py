@@ -66,7 +66,7 @@ def test_vmapped_seeds_match_single_runs():
 
 def test_every_registered_algorithm_declares_its_contract():
     missing = undeclared(ALGORITHMS)
-    assert not missing, f"registered without a declaration in tests/test_contract.py's CONTRACT: {missing}"
+    assert not missing, f"registered without a declaration in tests/selection/contract.py's CONTRACT: {missing}"
     assert undeclared([*ALGORITHMS, "new_algo"]) == ["new_algo"]  # what a new algorithm would meet
     assert set(CONTRACT) == set(ALGORITHMS), f"declared but not registered: {set(CONTRACT) - set(ALGORITHMS)}"
     for name, declared in CONTRACT.items():
