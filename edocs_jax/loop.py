@@ -278,7 +278,7 @@ def task_scores(archive: archive_lib.Archive, eval_metrics: tuple) -> dict[str, 
 # -- warm-up (Algorithm 1, lines 1-5) ------------------------------------------------------
 
 
-def draw_behaviour_states(key: jax.Array, samples: jax.Array, count: int) -> jax.Array:
+def draw_behavior_states(key: jax.Array, samples: jax.Array, count: int) -> jax.Array:
     """The action characterization's ``count`` states (§4.3), drawn from ``samples`` (one
     observation per warm-up episode): without replacement, so no state counts twice, unless
     there are fewer samples than states."""
@@ -346,7 +346,7 @@ def warm_up(ctx: Context, algorithm: Algorithm, inputs: RunInputs | jax.Array) -
         stats = stats.merge(episodes.obs_dev_sum, episodes.obs_dev_sq_sum, episodes.obs_count)
     # Drawn once per run and kept (DvD-ES draws its states anew every iteration): the
     # archive's action descriptors stay comparable (Config's docstring says why).
-    behavior_states = draw_behaviour_states(states_key, episodes.samples, config.behavior_states)
+    behavior_states = draw_behavior_states(states_key, episodes.samples, config.behavior_states)
     state = state.replace(obs_stats=stats, behavior_states=behavior_states)
     if config.behavior == "action":
         descriptors = action_descriptors(ctx.policy, params, stats, behavior_states)

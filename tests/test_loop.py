@@ -12,7 +12,7 @@ import pytest
 
 import edocs_jax as e
 from edocs_jax import Config, envs, loop
-from edocs_jax.loop import draw_behaviour_states, warm_up
+from edocs_jax.loop import draw_behavior_states, warm_up
 from edocs_jax.program import build
 from edocs_jax.selection import common
 from tests.tiny import TINY
@@ -53,12 +53,12 @@ def test_the_warm_up_adds_its_l_policies_by_the_archives_insertion_rule(warm_ups
 def test_the_action_characterizations_states_are_drawn_without_replacement_while_samples_last():
     samples = jnp.arange(25 * 3, dtype=jnp.float32).reshape(25, 3)
     for seed in range(3):
-        states = np.asarray(draw_behaviour_states(jax.random.key(seed), samples, 20))
+        states = np.asarray(draw_behavior_states(jax.random.key(seed), samples, 20))
         rows = states[:, 0] // 3
         assert states.shape == (20, 3) and np.all(states == np.asarray(samples)[rows.astype(int)])
         assert len(set(rows.tolist())) == 20  # no sample twice
     # Fewer samples than states: each sample may count more than once.
-    states = np.asarray(draw_behaviour_states(jax.random.key(0), samples[:4], 20))
+    states = np.asarray(draw_behavior_states(jax.random.key(0), samples[:4], 20))
     assert states.shape == (20, 3) and set((states[:, 0] // 3).astype(int).tolist()) <= {0, 1, 2, 3}
 
 

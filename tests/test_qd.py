@@ -218,7 +218,7 @@ def test_figure_4_snapshots_hold_the_clusters_the_run_itself_used(tmp_path):
             assert numpy_lloyd_fixpoint(descriptors[seed][kept], labels[seed][kept]), snapshot["iteration"]
 
 
-def test_the_grid_figures_are_of_the_final_state_behaviour_only():
+def test_the_grid_figures_are_of_the_final_state_behavior_only():
     """The grid divides the final positions' bounds: a run of the action characterization on a
     task with a grid reports no coverage or QD-score (its goal still counts)."""
     from edocs_jax.containers.archive import init

@@ -63,7 +63,7 @@ def _mean_finite(distances: jax.Array) -> jax.Array:
 def novelty_against(reference: Callable[[Any], Any]) -> Callable[..., jax.Array]:
     """An algorithm's ``diversity``: Eq. (1)'s novelty of every perturbation, (N, 2n, d)
     descriptors -> (N, 2n), against ``reference(state)`` (anything with ``descriptors`` and
-    ``valid``: the archive, a :class:`~edocs_jax.containers.behaviour_log.BehaviourLog`), with
+    ``valid``: the archive, a :class:`~edocs_jax.containers.behavior_log.BehaviorLog`), with
     the configured k (``Config.novelty_k``)."""
 
     def diversity(ctx: Any, state: Any, selection: Any, descriptors: jax.Array) -> jax.Array:

@@ -125,7 +125,7 @@ def top_k_valid(scores: jax.Array, valid: jax.Array, k: int) -> jax.Array:
 # -- grids (CVT-ES, ME-ES) -------------------------------------------------------------
 
 
-def behaviour_bounds(ctx: Context, algorithm: str) -> tuple[jax.Array, jax.Array]:
+def behavior_bounds(ctx: Context, algorithm: str) -> tuple[jax.Array, jax.Array]:
     """(low, high) of the behaviour space, for laying a grid over it.
 
     The final-state characterization reads the env's ``descriptor_bounds``; the action

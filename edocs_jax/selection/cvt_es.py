@@ -52,7 +52,7 @@ def cvt_centroids(key: jax.Array, low: jax.Array, high: jax.Array, cells: int, k
 
 
 def init(ctx: Context, state: LoopState, warm: Offspring, key: jax.Array, data: None) -> CVTState:
-    low, high = common.behaviour_bounds(ctx, "cvt_es")
+    low, high = common.behavior_bounds(ctx, "cvt_es")
     return CVTState(cvt_centroids(key, low, high, ctx.config.archive_size, ctx.config.kmeans_steps))
 
 

@@ -38,7 +38,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from edocs_jax.containers import behaviour_log
+from edocs_jax.containers import behavior_log
 from edocs_jax.containers import novelty as novelty_lib
 from edocs_jax.selection import common
 from edocs_jax.selection.base import Algorithm, Updated
@@ -48,7 +48,7 @@ from edocs_jax.state import Context, LoopState, Offspring, Selection
 @flax.struct.dataclass
 class MEState:
     centroids: jax.Array  # (m^d, d) the grid's cell centres
-    novelty_archive: behaviour_log.BehaviourLog
+    novelty_archive: behavior_log.BehaviorLog
 
 
 def cells_per_dimension(capacity: int, dimensions: int) -> int:
@@ -79,9 +79,9 @@ def init(ctx: Context, state: LoopState, warm: Offspring, key: jax.Array, data: 
             f"{config.archive_size} allows {m} for {d} dimensions (the {config.behavior!r} characterization); "
             f"ME-ES suits low-dimensional behaviours (the paper leaves it out of the action-based tasks, §4.3)"
         )
-    low, high = common.behaviour_bounds(ctx, "me_es")
-    log = behaviour_log.log_init(config.archive_size + config.num_selected * ctx.num_iterations, d)
-    return MEState(grid_centres(low, high, m), behaviour_log.log_add(log, warm.descriptors))
+    low, high = common.behavior_bounds(ctx, "me_es")
+    log = behavior_log.log_init(config.archive_size + config.num_selected * ctx.num_iterations, d)
+    return MEState(grid_centres(low, high, m), behavior_log.log_add(log, warm.descriptors))
 
 
 def is_explore(state: LoopState) -> jax.Array:
@@ -109,7 +109,7 @@ diversity = novelty_lib.novelty_against(lambda state: state.algo.novelty_archive
 def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offspring) -> Updated:
     """Every finite offspring's behaviour into the novelty log (the loop has put them in their cells)."""
     algo = state.algo
-    log = behaviour_log.log_add(algo.novelty_archive, offspring.descriptors, common.finite_offspring(offspring))
+    log = behavior_log.log_add(algo.novelty_archive, offspring.descriptors, common.finite_offspring(offspring))
     return Updated(algo.replace(novelty_archive=log), state.bandit)
 
 

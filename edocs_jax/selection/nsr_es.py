@@ -39,7 +39,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from edocs_jax.containers import behaviour_log
+from edocs_jax.containers import behavior_log
 from edocs_jax.containers import novelty as novelty_lib
 from edocs_jax.selection import common
 from edocs_jax.selection.base import Algorithm, Updated, one_parent
@@ -67,15 +67,15 @@ def run_data(config: Any) -> RunData:
 @flax.struct.dataclass
 class NSRState:
     population: common.Population  # the K agents
-    novelty_archive: behaviour_log.BehaviourLog  # A
+    novelty_archive: behavior_log.BehaviorLog  # A
     run: RunData
 
 
 def init(ctx: Context, state: LoopState, warm: Offspring, key: jax.Array, data: RunData) -> NSRState:
     k = ctx.config.num_selected
     population = common.population_from(ctx, warm, k)
-    log = behaviour_log.log_init(k + ctx.num_iterations, ctx.descriptor_size)
-    return NSRState(population, behaviour_log.log_add(log, population.descriptors), data)
+    log = behavior_log.log_init(k + ctx.num_iterations, ctx.descriptor_size)
+    return NSRState(population, behavior_log.log_add(log, population.descriptors), data)
 
 
 def selection_probabilities(ctx: Context, algo: NSRState) -> jax.Array:
@@ -106,7 +106,7 @@ diversity = novelty_lib.novelty_against(lambda state: state.algo.novelty_archive
 def update(ctx: Context, state: LoopState, selection: Selection, offspring: Offspring) -> Updated:
     algo = state.algo
     population = common.replace_agents(algo.population, selection.indices, offspring)
-    log = behaviour_log.log_add(algo.novelty_archive, offspring.descriptors, common.finite_offspring(offspring))
+    log = behavior_log.log_add(algo.novelty_archive, offspring.descriptors, common.finite_offspring(offspring))
     return Updated(NSRState(population, log, algo.run), state.bandit)
 
 

@@ -119,8 +119,8 @@ def compare(reference: tuple[np.ndarray, np.ndarray], other: tuple[np.ndarray, n
         "std_return_jax": float(np.std(rj, ddof=1)) if policies > 1 else float("nan"),
         f"std_return_{name}": float(np.std(rw, ddof=1)) if policies > 1 else float("nan"),
         "mean_return_gap_se": float((np.mean(rw) - np.mean(rj)) / se),
-        "behaviour_distance_mean": float(np.mean(dist)),
-        "behaviour_distance_worst": float(np.max(dist)),
+        "behavior_distance_mean": float(np.mean(dist)),
+        "behavior_distance_worst": float(np.max(dist)),
     }
 
 
@@ -197,7 +197,7 @@ def markdown(report: dict[str, Any]) -> str:
             f"{r['return_rel_diff_mean']:.3g} / {r['return_rel_diff_worst']:.3g}",
             f"{r['return_correlation']:.3f}",
             f"{r['mean_return_jax']:.4g} / {r['mean_return_warp']:.4g} ({r.get('mean_return_gap_se', np.nan):+.2f})",
-            f"{r['behaviour_distance_mean']:.3g} / {r['behaviour_distance_worst']:.3g}",
+            f"{r['behavior_distance_mean']:.3g} / {r['behavior_distance_worst']:.3g}",
             (f"{r['floor_return_rel_diff_mean']:.3g} / {r['floor_return_correlation']:.3f}"
              if "floor_return_rel_diff_mean" in r else "not measured"),
         ],

@@ -145,13 +145,13 @@ def test_vanilla_es_reproduces_one_policy_for_k_times_the_iterations():
     assert 0.95 < ratio < 1.05
 
 
-def test_action_based_behaviour_on_a_tiny_task():
+def test_action_based_behavior_on_a_tiny_task():
     result = edocs_jax.train(Config(**TINY, behavior="action", behavior_states=4, insert_threshold=0.05))
     assert result.archive.descriptors.shape == (8, 4 * 2)
     assert np.all(np.abs(result.archive.descriptors[result.archive.valid]) <= 1.0)
 
 
-def test_another_behaviour_needs_its_own_insertion_threshold():
+def test_another_behavior_needs_its_own_insertion_threshold():
     # point_maze's threshold (0.1) is a distance between final positions, not actions.
     with pytest.raises(ValueError, match="Config.insert_threshold.*'final_state'"):
         edocs_jax.train(Config(**TINY, behavior="action"))

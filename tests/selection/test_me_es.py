@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from edocs_jax.containers import behaviour_log
+from edocs_jax.containers import behavior_log
 from edocs_jax.loop import tell
 from edocs_jax.selection import ALGORITHMS, common, me_es
 from tests.selection import archives
@@ -34,7 +34,7 @@ def test_me_es_alternates_between_quality_and_novelty():
     valid[[2, 9]] = False
     archive = archives.make_archive(rewards, descriptors, valid)
     log_rows = np.concatenate([descriptors[valid], rng.uniform(-1, 1, size=(5, 2)).astype(np.float32)])
-    log = behaviour_log.log_add(behaviour_log.log_init(40, 2), jnp.asarray(log_rows))
+    log = behavior_log.log_add(behavior_log.log_init(40, 2), jnp.asarray(log_rows))
     ctx = archives.make_ctx(num_selected=3, novelty_k=4, archive_size=16)
     novelty = archives.numpy_novelty(descriptors, log_rows, 4, exclude_self=True)
     best_quality = set(np.argsort(-np.where(valid, rewards, -np.inf))[:3].tolist())
@@ -64,7 +64,7 @@ def test_me_es_grid_has_the_largest_regular_shape_that_fits():
 
 def me_state(iteration=0, extra_log_rows=()):
     rows = jnp.concatenate([grid_scene().descriptors[:2], jnp.asarray(extra_log_rows, jnp.float32).reshape(-1, 2)])
-    log = behaviour_log.log_add(behaviour_log.log_init(8, 2), rows)
+    log = behavior_log.log_add(behavior_log.log_init(8, 2), rows)
     return make_state(grid_scene(), algo=me_es.MEState(CENTROIDS, log), iteration=iteration)
 
 

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.stats import chisquare
 
-from edocs_jax.containers import behaviour_log
+from edocs_jax.containers import behavior_log
 from edocs_jax.loop import tell
 from edocs_jax.selection import ALGORITHMS, common, nsr_es
 from tests.selection import archives
@@ -31,7 +31,7 @@ from tests.selection.scenes import (
 def test_nsr_es_selection_frequencies_follow_novelty():
     agents = np.array([[0.0, 0.0], [0.3, 0.0], [0.0, 0.7], [1.0, 1.0]], np.float32)
     others = np.array([[0.1, 0.0], [0.0, 0.1], [0.2, 0.2], [0.5, 0.5]], np.float32)
-    log = behaviour_log.log_add(behaviour_log.log_init(12, 2), jnp.asarray(np.concatenate([agents, others])))
+    log = behavior_log.log_add(behavior_log.log_init(12, 2), jnp.asarray(np.concatenate([agents, others])))
     population = common.Population(jnp.zeros((4, 3)), None, jnp.zeros(4), jnp.asarray(agents))
     algo = nsr_es.NSRState(population, log, nsr_es.RunData(jnp.float32(0.5), jnp.int32(4)))
     ctx = archives.make_ctx(novelty_k=3)
@@ -61,7 +61,7 @@ def nsr_state(novelty_weight=0.5, agents=3):
     descriptors = jnp.asarray([[0.0, 0.0], [0.0, 0.0], [3.0, 4.0]])
     population = common.Population(jnp.arange(9.0).reshape(3, P), opt_states(3, 2), jnp.asarray([1.0, 2.0, 3.0]),
                                    descriptors)
-    log = behaviour_log.log_add(behaviour_log.log_init(6, 2), descriptors)
+    log = behavior_log.log_add(behavior_log.log_init(6, 2), descriptors)
     return nsr_es.NSRState(population, log, nsr_es.RunData(jnp.float32(novelty_weight), jnp.int32(agents)))
 
 
@@ -93,7 +93,7 @@ def test_nsr_es_as_vanilla_es_selects_agent_0_on_reward_alone():
         np.testing.assert_array_equal(selection.lambdas, [0.0])
 
 
-def test_nsr_es_update_replaces_the_parent_and_logs_the_offspring_behaviour():
+def test_nsr_es_update_replaces_the_parent_and_logs_the_offspring_behavior():
     ctx = make_ctx(num_selected=3)
     state = make_state(scene(), algo=nsr_state())
     selection = common.population_selection(state.algo.population, jnp.asarray([1]), jnp.full((1,), 0.5))

@@ -10,7 +10,7 @@ import jax.numpy as jnp
 
 
 @flax.struct.dataclass
-class BehaviourLog:
+class BehaviorLog:
     """Every behaviour added so far, in order (a novelty archive of fixed capacity)."""
 
     descriptors: jax.Array  # (C, d)
@@ -22,11 +22,11 @@ class BehaviourLog:
         return jnp.arange(capacity) < jnp.minimum(self.count, capacity)
 
 
-def log_init(capacity: int, descriptor_size: int) -> BehaviourLog:
-    return BehaviourLog(jnp.zeros((capacity, descriptor_size)), jnp.zeros((), jnp.int32))
+def log_init(capacity: int, descriptor_size: int) -> BehaviorLog:
+    return BehaviorLog(jnp.zeros((capacity, descriptor_size)), jnp.zeros((), jnp.int32))
 
 
-def log_add(log: BehaviourLog, descriptors: jax.Array, keep: jax.Array | None = None) -> BehaviourLog:
+def log_add(log: BehaviorLog, descriptors: jax.Array, keep: jax.Array | None = None) -> BehaviorLog:
     """Appends the rows of ``descriptors`` where ``keep`` (default: finite rows).
 
     Past capacity the oldest rows are overwritten (a ring), which the algorithms here
@@ -40,10 +40,10 @@ def log_add(log: BehaviourLog, descriptors: jax.Array, keep: jax.Array | None = 
         descriptor, ok = row
         slot = log.count % capacity
         stored = log.descriptors.at[slot].set(jnp.where(ok, descriptor, log.descriptors[slot]))
-        return BehaviourLog(stored, log.count + ok.astype(jnp.int32)), None
+        return BehaviorLog(stored, log.count + ok.astype(jnp.int32)), None
 
     log, _ = jax.lax.scan(add, log, (descriptors, keep))
     return log
 
 
-__all__ = ["BehaviourLog", "log_add", "log_init"]
+__all__ = ["BehaviorLog", "log_add", "log_init"]
