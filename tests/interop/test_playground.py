@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import functools
 import importlib.util
+import json
 
 import pytest
 
@@ -463,8 +464,7 @@ def test_the_contact_shares_are_mujocos_own_contacts_averaged(name):
     assert np.asarray(states.info["feet_control_steps"])[-1] == steps
 
 
-@pytest.mark.slow
-@pytest.mark.ci
+@pytest.mark.slow  # CI trains WalkerWalk by its feet through the command line instead (below)
 def test_edocs_trains_walker_walk_by_its_feet_contacts():
     result = trained("WalkerWalk", "edocs", behavior="feet_contact")
     assert result.config.behavior == "feet_contact" and result.config.insert_threshold == 0.05
@@ -566,12 +566,14 @@ def test_edocs_and_vanilla_es_train_on_cheetah_run(algo):
     assert np.all((np.asarray(result.archive.rewards)[valid] >= 0) & (np.asarray(result.archive.rewards)[valid] <= 6))
 
 
-# CI runs EDO-CS's pair (a final-state env and an action-characterized one; marked ``ci``), the
-# rest under ``-m slow`` (about 50 s each on 2 cores, nearly all of it compiling).
+# CI runs EDO-CS on the action-characterized env (marked ``ci``; the command line's test below
+# trains a descriptor's env), the rest under ``-m slow`` (about 50 s each on 2 cores, nearly
+# all of it compiling).
 @pytest.mark.slow
-@pytest.mark.parametrize("env", ["PointMass", "CartpoleBalance"])
-@pytest.mark.parametrize("algo", [pytest.param(a, marks=pytest.mark.ci) if a == "edocs" else a
-                                  for a in sorted(ALGORITHMS)])
+@pytest.mark.parametrize(("env", "algo"), [
+    pytest.param(env, algo, marks=pytest.mark.ci) if (env, algo) == ("CartpoleBalance", "edocs") else (env, algo)
+    for env in ("PointMass", "CartpoleBalance") for algo in sorted(ALGORITHMS)
+])
 def test_every_algorithm_runs_an_iteration(env, algo):
     """One iteration of K = 2 parents (T'·K = 2 generations); a one-parent algorithm runs them as two."""
     parents = ALGORITHMS[algo].num_parents(e.Config(algo=algo, **TINY))
@@ -608,10 +610,18 @@ def test_a_run_stopped_and_resumed_equals_the_run_through(tmp_path):
 def test_the_command_line_trains_a_playground_env_and_writes_its_results_folder(tmp_path, capsys):
     from edocs_jax import cli
 
-    argv = ["--env", "playground/PointMass", "--results-dir", str(tmp_path), "--compare", "none",
-            "--num-generations", "4", "--generations-per-iteration", "1", "--num-selected", "2", "--archive-size", "4",
-            "--novelty-k", "2", "--num-pairs", "2", "--episode-length", "6", "--hidden-sizes", "4", "--log-every", "2"]
+    argv = ["--env", "playground/WalkerWalk", "--behavior", "feet_contact", "--results-dir", str(tmp_path),
+            "--compare", "none", "--num-generations", "4", "--generations-per-iteration", "1", "--num-selected", "2",
+            "--archive-size", "4", "--novelty-k", "2", "--num-pairs", "2", "--episode-length", "6",
+            "--hidden-sizes", "4", "--log-every", "2"]
     out = cli.run(argv)
     assert out.is_relative_to(tmp_path)
     for name in ("archive.json", "metrics.json", "archive.png", "curve.png"):
         assert (out / name).is_file(), name
+    archive = json.loads((out / "archive.json").read_text())
+    assert archive["config"]["behavior"] == "feet_contact" and archive["config"]["insert_threshold"] == 0.05
+    descriptors = np.asarray(archive["descriptors"])
+    assert descriptors.shape[1] == 2 and np.all((descriptors >= 0) & (descriptors <= 1))
+    np.testing.assert_allclose(descriptors * 6, np.round(descriptors * 6), atol=1e-5)  # shares of 6 steps
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert np.all(np.asarray(metrics["coverage"], float) > 0) and np.all(np.isfinite(metrics["qd_score"]))
