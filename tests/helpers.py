@@ -35,6 +35,20 @@ def assert_same_run(a, b):
         np.testing.assert_array_equal(x, y)
 
 
+def assert_stopped_and_resumed_is_the_run_through(config, folder: Path, stop_at: int) -> None:
+    """A run of ``config`` stopped after ``stop_at`` iterations and resumed from its checkpoint
+    equals the run made through, bit for bit (:func:`assert_same_run`)."""
+    import edocs_jax as e
+
+    through = e.train(config.replace(checkpoint_dir=str(folder / "through")))
+    stop = lambda done, state: done >= stop_at  # noqa: E731
+    stopped = e.train(config.replace(checkpoint_dir=str(folder / "stopped")), on_chunk=stop)
+    assert not stopped.finished and stopped.metrics["iteration"][-1] == stop_at
+    resumed = e.train(config.replace(checkpoint_dir=str(folder / "stopped")), resume=True)
+    assert resumed.resumed_from == stop_at
+    assert_same_run(through, resumed)
+
+
 @functools.cache
 def load_sweep():
     """experiments/sweep.py as the module ``sweep``, loaded once: the same module object for every

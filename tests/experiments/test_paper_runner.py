@@ -141,7 +141,7 @@ def test_the_antwall_table_counts_seeds_past_the_wall_and_names_what_is_owed():
     assert "| vanilla_es | owed |" in table and all(line.count("|") == 12 for line in table.splitlines())
 
 
-@pytest.mark.slow  # CI runs it (.ci/run)
+@pytest.mark.slow  # not in CI: the plan runs one program at a time (the H100 probe of 2026-12-22)
 def test_runs_made_at_once_equal_runs_made_one_after_the_other(tmp_path):
     one, two = tmp_path / "one", tmp_path / "two"
     paper.run(3600, seeds=SEEDS, root=one, plan=PLAN, overrides=TINY)

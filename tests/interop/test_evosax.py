@@ -26,7 +26,7 @@ import pytest
 import edocs_jax as e
 from edocs_jax import es, strategies
 from edocs_jax.selection import ALGORITHMS
-from tests.helpers import assert_same_run
+from tests.helpers import assert_stopped_and_resumed_is_the_run_through
 from tests.tiny import TINY, check_finite_metrics, run
 
 pytest.importorskip("evosax")
@@ -178,12 +178,7 @@ def test_open_es_and_ours_reach_the_same_quality_on_the_point_maze(maze_runs):
 
 def test_a_run_stopped_and_resumed_with_strategy_states_equals_the_run_through(tmp_path):
     config = e.Config(algo="nsr_es", optimizer="SNES", **{**TINY, "num_generations": 12}, checkpoint_every=2)
-    through = e.train(config.replace(checkpoint_dir=str(tmp_path / "through")))
-    stopped = e.train(config.replace(checkpoint_dir=str(tmp_path / "stopped")), on_chunk=lambda done, state: done >= 4)
-    assert not stopped.finished and stopped.metrics["iteration"][-1] == 4
-    resumed = e.train(config.replace(checkpoint_dir=str(tmp_path / "stopped")), resume=True)
-    assert resumed.resumed_from == 4
-    assert_same_run(through, resumed)
+    assert_stopped_and_resumed_is_the_run_through(config, tmp_path, stop_at=4)
 
 
 # -- full CMA-ES ------------------------------------------------------------------------------

@@ -51,7 +51,7 @@ import edocs_jax as e  # noqa: E402
 from edocs_jax import envs  # noqa: E402
 from edocs_jax.envs import playground, playground_tasks  # noqa: E402
 from edocs_jax.selection import ALGORITHMS  # noqa: E402
-from tests.helpers import assert_same_run  # noqa: E402
+from tests.helpers import assert_stopped_and_resumed_is_the_run_through  # noqa: E402
 
 UNBUILDABLE = {"ReacherEasy", "ReacherHard"}  # MjSpec.find_body, which mujoco 3.17 lacks
 TINY = dict(
@@ -597,12 +597,7 @@ def test_every_algorithm_runs_an_iteration(env, algo):
 @pytest.mark.slow
 def test_a_run_stopped_and_resumed_equals_the_run_through(tmp_path):
     config = e.Config(env="playground/PointMass", algo="edocs", **{**TINY, "num_generations": 8}, checkpoint_every=2)
-    through = e.train(config.replace(checkpoint_dir=str(tmp_path / "through")))
-    stopped = e.train(config.replace(checkpoint_dir=str(tmp_path / "stopped")), on_chunk=lambda done, state: done >= 2)
-    assert not stopped.finished and stopped.metrics["iteration"][-1] == 2
-    resumed = e.train(config.replace(checkpoint_dir=str(tmp_path / "stopped")), resume=True)
-    assert resumed.resumed_from == 2
-    assert_same_run(through, resumed)
+    assert_stopped_and_resumed_is_the_run_through(config, tmp_path, stop_at=2)
 
 
 @pytest.mark.slow

@@ -183,9 +183,17 @@ def test_a_process_that_dies_ends_the_run_on_the_other_and_a_restart_resumes(fou
     assert saved and saved[-1] < 30
     resumed = run_two_processes(tmp_path, longer)
     assert all(r["resumed_from"] == saved[-1] for r in resumed)
-    uninterrupted = run_two_processes(tmp_path / "whole", longer)
+    # The run through, as one process of the same four devices (which two processes of two
+    # equal: test_two_processes_of_two_devices_equal_one_process_of_four).
+    (tmp_path / "whole").mkdir()
+    proc = start(tmp_path / "whole", environment(4), longer)
+    try:
+        uninterrupted = result_of(proc, 400)
+    finally:
+        proc.kill()
+        proc.wait()
     for result in resumed:
-        assert_same_run(result, uninterrupted[0])
+        assert_same_run(result, uninterrupted)
 
 
 def test_the_command_line_names_a_bad_process_setting_in_one_line():
