@@ -147,7 +147,7 @@ def test_use_warp_swaps_the_physics_of_the_pipeline_env_under_the_task_wrappers(
     assert type(warp.pipeline_env(envs.make("antwall"))).__name__ == "AntWall"
 
 
-@pytest.mark.slow
+@pytest.mark.slow  # not in CI, for its time (.ci/run)
 @pytest.mark.skipif(not warp.warp_installed(), reason="needs warp-lang (pip install -e '.[warp]')")
 def test_a_whole_edocs_run_trains_on_warp_physics_as_on_mjx_jax(monkeypatch):
     """The trainer's loop (vmapped perturbations, evaluation, warm-up, archive) compiles and

@@ -566,14 +566,11 @@ def test_edocs_and_vanilla_es_train_on_cheetah_run(algo):
     assert np.all((np.asarray(result.archive.rewards)[valid] >= 0) & (np.asarray(result.archive.rewards)[valid] <= 6))
 
 
-# CI runs EDO-CS on the action-characterized env (marked ``ci``; the command line's test below
-# trains a descriptor's env), the rest under ``-m slow`` (about 50 s each on 2 cores, nearly
-# all of it compiling).
+# Under ``-m slow`` (about 50 s each on 2 cores, nearly all of it compiling); CI trains a
+# Playground env through the command line's test below.
 @pytest.mark.slow
-@pytest.mark.parametrize(("env", "algo"), [
-    pytest.param(env, algo, marks=pytest.mark.ci) if (env, algo) == ("CartpoleBalance", "edocs") else (env, algo)
-    for env in ("PointMass", "CartpoleBalance") for algo in sorted(ALGORITHMS)
-])
+@pytest.mark.parametrize(("env", "algo"), [(env, algo) for env in ("PointMass", "CartpoleBalance")
+                                           for algo in sorted(ALGORITHMS)])
 def test_every_algorithm_runs_an_iteration(env, algo):
     """One iteration of K = 2 parents (T'·K = 2 generations); a one-parent algorithm runs them as two."""
     parents = ALGORITHMS[algo].num_parents(e.Config(algo=algo, **TINY))
