@@ -30,8 +30,7 @@ import jax
 import numpy as np
 
 from edocs_jax import checkpoint as checkpoint_lib
-from edocs_jax import sharding as sharding_lib
-from edocs_jax import startup
+from edocs_jax import distributed, startup
 from edocs_jax.batch import RunBatch
 from edocs_jax.config import Config
 from edocs_jax.metrics import CompileNotice, MetricsHistory, ProgressBar
@@ -166,7 +165,7 @@ def run_loop(
         done = last_saved = batch.iterations_done(state)
         # The JSONL stream opens once the loop is ready to run: a run stopped while it
         # compiles leaves no empty metrics file behind.
-        writer = sharding_lib.is_writer()
+        writer = distributed.is_writer()
         if config.metrics_path is not None and writer:
             sinks.insert(0, batch.jsonl_sink(config.metrics_path, history.rows()))
         bar = None if config.quiet or not writer else ProgressBar(total, done)

@@ -23,7 +23,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-from edocs_jax import envs, selection, sizes, strategies
+from edocs_jax import distributed, envs, selection, sizes, strategies
 from edocs_jax import sharding as sharding_lib
 from edocs_jax.config import Config
 from edocs_jax.loop import iteration
@@ -96,7 +96,7 @@ def build(config: Config, env: Any = None, num_seeds: int = 1) -> tuple[Context,
     mesh of ``config.devices`` (:mod:`edocs_jax.sharding`). ``num_seeds``: how many seeds
     run vmapped together (``edocs_jax.train_seeds``), for the physics' batch capacity.
     """
-    sharding_lib.initialize_distributed()  # before anything touches a device
+    distributed.initialize_distributed()  # before anything touches a device
     algorithm = selection.get(config.algo)
     num_parents = algorithm.num_parents(config)
     if env is None:

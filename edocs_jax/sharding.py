@@ -22,12 +22,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
 from edocs_jax import es
-from edocs_jax.distributed import (  # noqa: F401 - also importable from here, where the CLI and driver read them
-    Distributed,
-    distributed_requested,
-    initialize_distributed,
-    is_writer,
-)
+from edocs_jax.distributed import initialize_distributed
 
 BATCH_AXIS = "batch"
 """Name of the mesh axis over which the perturbation batch is split."""

@@ -19,6 +19,7 @@ from typing import Any, Literal
 import jax
 
 from edocs_jax import checkpoint as checkpoint_lib
+from edocs_jax import distributed
 from edocs_jax import sharding as sharding_lib
 from edocs_jax.batch import RunBatch
 from edocs_jax.config import Config
@@ -211,7 +212,7 @@ def prepare(
     sinks: list[Any] = []
     try:
         # In a run of several processes only process 0 writes the metrics and shows progress.
-        if config.tensorboard_dir is not None and sharding_lib.is_writer():  # a missing package fails before compiling
+        if config.tensorboard_dir is not None and distributed.is_writer():  # a missing package fails before compiling
             sinks.append(batch.tensorboard_sink(config.tensorboard_dir))
         signature = None if store is None else batch.signature(ctx)
         abstract_state = lambda: jax.eval_shape(warm_fn, inputs)  # noqa: E731

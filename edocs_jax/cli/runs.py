@@ -52,7 +52,7 @@ def run(argv: list[str], training: Training | None = None) -> Path:
         UsageError: a mistake on the command line.
         KeyboardInterrupt: a stop (:class:`edocs_jax.stopping.RunInterrupted` from a run).
     """
-    from edocs_jax import sharding
+    from edocs_jax import distributed
     from edocs_jax.program import make_env
 
     training = Training() if training is None else training
@@ -79,9 +79,9 @@ def run(argv: list[str], training: Training | None = None) -> Path:
         baseline_out, baseline_final, _ = _run_one(args, baseline, env, False, training, comparison=True)
         summary.append(messages.summary_line(baseline, baseline_final, ", at the same budget,"))
         comparison = (other, baseline_out)
-        if sharding.is_writer():
+        if distributed.is_writer():
             paths["comparison_png"] = _write_comparison(out, baseline_out, env)
-    if not sharding.is_writer():
+    if not distributed.is_writer():
         print(f"Process {jax.process_index()} of {jax.process_count()}: done; process 0 writes the results in {out}/.")
         return out
     messages.print_results(summary, config.algo, out, paths, comparison)
@@ -126,7 +126,7 @@ def _run_one(
     Returns:
         The results folder, the final metrics row and the result files.
     """
-    from edocs_jax import checkpoint, report, sharding
+    from edocs_jax import checkpoint, distributed, report
     from edocs_jax.api import train
     from edocs_jax.program import resolve
 
@@ -179,7 +179,7 @@ def _run_one(
         result = train(config, env, resume=resume)
     except BaseException as error:
         saved = checkpoint.steps(config.checkpoint_dir) if config.checkpoint_dir is not None else []
-        if not saved and sharding.is_writer():
+        if not saved and distributed.is_writer():
             folders.remove_unresumable(out, config)
         mistake = _run_mistake(error)
         if mistake is not None:
@@ -187,7 +187,7 @@ def _run_one(
         raise
     training.active = False
     final = {k: v[-1] for k, v in result.metrics.items() if v.ndim == 1}
-    if not sharding.is_writer():  # a run of several processes: process 0 writes its results
+    if not distributed.is_writer():  # a run of several processes: process 0 writes its results
         return out, final, {}
     paths = report.write_results(result, env, out)
     if config.metrics_path is not None:
@@ -220,15 +220,15 @@ def _check_devices(config: Config) -> None:
 
 def _join_processes(args: Main) -> None:
     """Joins the run of several processes that ``--coordinator-address``, ``--num-processes`` and
-    ``--process-id`` name (or the environment, :mod:`edocs_jax.sharding`); one line if it can't."""
-    from edocs_jax import sharding
+    ``--process-id`` name (or the environment, :mod:`edocs_jax.distributed`); one line if it can't."""
+    from edocs_jax import distributed
 
     given = {"coordinator_address": args.coordinator_address, "num_processes": args.num_processes,
              "process_id": args.process_id}
     given = {name: value for name, value in given.items() if value is not None}
-    settings = dataclasses.replace(sharding.Distributed.from_environ(), **given) if given else None
+    settings = dataclasses.replace(distributed.Distributed.from_environ(), **given) if given else None
     try:
-        sharding.initialize_distributed(settings=settings)
+        distributed.initialize_distributed(settings=settings)
     except (ValueError, RuntimeError) as error:
         raise UsageError(str(error)) from None
 

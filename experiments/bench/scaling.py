@@ -44,7 +44,7 @@ import jax  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
 
-from edocs_jax import sharding  # noqa: E402
+from edocs_jax import distributed  # noqa: E402
 from edocs_jax.cli.helptext import strip_markup  # noqa: E402
 from edocs_jax.config import Config  # noqa: E402
 from experiments.bench import measure  # noqa: E402
@@ -216,7 +216,7 @@ def main(argv: list[str]) -> dict[str, Any]:
     args = parse(argv)
     sizes = measure.choose_sizes(Sizes(), smoke_sizes(), args["cpu_smoke"], args["sizes"])
     start = time.perf_counter()
-    sharding.initialize_distributed()
+    distributed.initialize_distributed()
     meta = measure.run_meta("scaling.py", argv, sizes, cpu_smoke=args["cpu_smoke"])
     results = measure.Results(args["out"], "scaling", meta, markdown)
     rows: list[dict[str, Any]] = []

@@ -73,7 +73,6 @@ def test_the_environment_asks_for_several_hosts():
     with pytest.raises(ValueError, match="EDOCS_DISTRIBUTED"):
         distributed.distributed_requested({"EDOCS_DISTRIBUTED": "maybe"})
     assert not distributed.initialize_distributed({})  # nothing asked: nothing started
-    assert sharding.initialize_distributed is distributed.initialize_distributed  # the callers' name
 
 
 def test_devices_may_change_on_resume():
