@@ -208,9 +208,9 @@ def draw_archive(ax: Any, descriptors: np.ndarray, rewards: np.ndarray, env: Any
         env.draw(ax)
     _pad_limits(ax)
     names = tuple(getattr(env, "descriptor_names", ()) or ())
+    one = descriptors.ndim == 2 and descriptors.shape[1] == 1
     points = None
     if descriptors.ndim == 2 and descriptors.shape[1] >= 1 and len(rewards):
-        one = descriptors.shape[1] == 1
         xy = np.stack([descriptors[:, 0], rewards], 1) if one else descriptors[:, :2]
         points = ax.scatter(xy[:, 0], xy[:, 1], c=rewards, cmap="viridis", norm=norm, edgecolors="k", zorder=3)
         best = int(np.argmax(rewards))
@@ -220,7 +220,7 @@ def draw_archive(ax: Any, descriptors: np.ndarray, rewards: np.ndarray, env: Any
                    label="best policy")
     for line in ax.get_lines():  # the env's markers (goal, start) above the points
         line.set_zorder(5)
-    if descriptors.ndim == 2 and descriptors.shape[1] == 1:
+    if one:
         ax.set_xlabel(f"behaviour ({names[0] if names else 'final x'})")
         ax.set_ylabel("episode reward")
     else:
