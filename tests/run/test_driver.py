@@ -95,7 +95,7 @@ def test_train_and_train_seeds_give_the_same_outputs(tmp_path, capfd):
     expected = {"build_s", "warm_up_s", "to_compiled_loop_s", "first_chunk_s", "loop_s", "host_gap_s", "dispatch_s"}
     assert set(one.timings) == set(both.timings) == expected
     for timings in (one.timings, both.timings):  # two disjoint parts of the loop's time
-        assert 0 <= timings["host_gap_s"] and 0 <= timings["dispatch_s"]
+        assert 0 < timings["host_gap_s"] and 0 < timings["dispatch_s"]  # each counted, chunk by chunk
         assert timings["host_gap_s"] + timings["dispatch_s"] <= timings["loop_s"]
 
 
